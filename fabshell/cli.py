@@ -1,0 +1,171 @@
+"""``fabshell`` command line: a thin layer over the Python API.
+
+Every command validates its input before it writes anything; a user error
+prints one line ``fabshell: error: ...`` and exits non-zero (2 for bad
+input; see :mod:`fabshell.errors`); ``--verbose`` shows the traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import traceback
+from pathlib import Path
+
+from . import __version__
+from .errors import ConvergenceError, FabshellError, InputError
+
+
+def _add_input_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("case", nargs="?", help="built-in case (see `fabshell cases`)")
+    p.add_argument("--mesh", metavar="FILE.obj", help="a plan (quad mesh, z = 0) from a file")
+    p.add_argument(
+        "--supports",
+        action="append",
+        metavar="RULE",
+        help="support rule for --mesh, repeatable: boundary, corners, boundary-except-corners, "
+        "sides:xmin,ymax, lowest, ids:1,2,3, or FILE.json with vertex ids",
+    )
+    p.add_argument("--level", type=int, default=0, help="extra subdivision levels (default 0)")
+    p.add_argument("--rise", type=float, metavar="M", help="rise of the highest vertex, metres")
+    p.add_argument(
+        "--solver",
+        choices=["newton", "dr"],
+        default="newton",
+        help="form finding: newton (fast, default) or dr (the paper's explicit relaxation)",
+    )
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.add_argument("--verbose", action="store_true", help="show tracebacks of errors")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="fabshell",
+        description="Discrete shells from as few different elements as possible.",
+    )
+    ap.add_argument("--version", action="version", version=f"fabshell {__version__}")
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser("cases", help="list the built-in cases")
+    _common(p)
+
+    p = sub.add_parser(
+        "formfind",
+        help="form-find and planarize a plan; writes relaxed.obj, planar.obj, formfind.json",
+    )
+    _add_input_args(p)
+    p.add_argument("--out", metavar="DIR", help="output folder (default exports/<name>-formfind)")
+    p.add_argument("--force", action="store_true", help="replace an existing output folder")
+    _common(p)
+
+    p = sub.add_parser("bench", help="benchmarks; results go to docs/benchmarks.md")
+    p.add_argument("what", choices=["formfind"], help="which benchmark")
+    p.add_argument(
+        "--cases", nargs="*", help="cases to run (default: all, plus c2 at levels 4 and 5)"
+    )
+    p.add_argument("--md", metavar="FILE", help="write the markdown table there too")
+    _common(p)
+    return ap
+
+
+def _shell_input(args):
+    from .inputs import load_case, load_mesh_file
+
+    if args.case and args.mesh:
+        raise InputError("give either a CASE or --mesh FILE.obj, not both")
+    if args.mesh:
+        return load_mesh_file(args.mesh, args.supports, level=args.level)
+    if args.supports:
+        raise InputError("--supports applies to --mesh; a built-in case has its own supports")
+    from .cases import DEFAULT_CASE
+
+    return load_case(args.case or DEFAULT_CASE, args.level)
+
+
+def _formfind_options(args, shell):
+    from .formfind import FormFindOptions
+
+    rise = args.rise if args.rise is not None else shell.rise_m
+    if rise is None:
+        raise InputError("a plan from a file needs --rise M (height of the highest vertex, metres)")
+    return FormFindOptions(solver=args.solver, rise_m=rise)
+
+
+def cmd_cases(args) -> int:
+    from .cases import case_names, get_case
+
+    print(f"{'case':10s} {'N':>6s}  {'g':>2s}  description")
+    for name in case_names():
+        c = get_case(name)
+        print(f"{name:10s} {c.n_faces:6d}  {c.symmetry_g:2d}  {c.description}")
+    print("(c2-<48*4^L> for any level L, e.g. c2-12288; g: proper symmetries)")
+    return 0
+
+
+def cmd_formfind(args) -> int:
+    from .outdir import check_writable, staged_directory
+    from .outputs import write_formfind
+    from .pipeline import run_formfind
+    from .progress import Progress
+
+    shell = _shell_input(args)
+    options = _formfind_options(args, shell)
+    out = Path(args.out) if args.out else Path("exports") / f"{shell.name}-formfind"
+    check_writable(out, args.force)
+    progress = Progress(enabled=False if args.quiet else None)
+    stage = run_formfind(shell, options, progress)
+    with staged_directory(out, args.force) as tmp:
+        write_formfind(tmp, stage)
+        (tmp / "fabshell.log").write_text(progress.text(), encoding="utf-8")
+    s = stage.summary()
+    progress.done("done")
+    print(
+        f"{shell.name}: N={s['n_faces']} l_avg={s['mean_edge_length_m']:.3f} m "
+        f"rise={s['rise_m']:.3f} m {s['formfind']['solver']} it={s['formfind']['iterations']} "
+        f"residual={s['formfind']['residual']:.2e} planarity={s['max_planarity_mm']:.2e} mm "
+        f"({s['timings_s']['formfind']:.2f} s + {s['timings_s']['planarize']:.2f} s) -> {out}"
+    )
+    if not (stage.relaxed.converged and stage.planar.converged):
+        raise ConvergenceError(
+            f"written to {out}, but "
+            + (
+                "form finding did not converge"
+                if not stage.relaxed.converged
+                else "planarization did not converge"
+            )
+        )
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from .bench import bench_formfind
+
+    return bench_formfind(args.cases, args.md, quiet=args.quiet)
+
+
+COMMANDS = {"cases": cmd_cases, "formfind": cmd_formfind, "bench": cmd_bench}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not args.command:
+        parser.print_help()
+        return 0
+    try:
+        return COMMANDS[args.command](args)
+    except FabshellError as exc:
+        if getattr(args, "verbose", False):
+            traceback.print_exc()
+        print(f"fabshell: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("fabshell: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

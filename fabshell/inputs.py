@@ -1,0 +1,144 @@
+"""Where a shell comes from: a built-in case, or a user's OBJ with a support rule.
+
+Reading files is I/O (:mod:`fabshell.objio`); this module turns what was
+read into a validated :class:`~fabshell.mesh.QuadMesh` with tags.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .cases import get_case
+from .errors import InputError
+from .mesh import QuadMesh, orient_plan, tags_from_supports
+from .objio import read_obj, read_vertex_ids, tags_path
+from .subdivision import subdivide
+from .supports import support_mask
+
+
+@dataclass(frozen=True)
+class ShellInput:
+    """A plan (or form-found mesh) ready for the pipeline.
+
+    ``name``: case name or file stem.  ``rise_m``: the case's rise (None
+    for a user's mesh unless given).  ``source``: a dict for the manifest.
+    ``mesh`` is ``subdivide(base, levels)``; form finding climbs the levels.
+    """
+
+    mesh: QuadMesh
+    name: str
+    rise_m: float | None
+    source: dict
+    base: QuadMesh | None = None
+    levels: int = 0
+
+
+def load_case(name: str, level: int = 0) -> ShellInput:
+    """A built-in case, subdivided ``level`` more times."""
+    case = get_case(name)
+    if level < 0:
+        raise InputError(f"--level must be >= 0, got {level}")
+    mesh = case.plan(level)
+    if level == 0:
+        label = name
+    elif case.family == "c2":
+        label = f"c2-{mesh.n_faces}"
+    else:
+        label = f"{name}-L{level}"
+    return ShellInput(
+        mesh,
+        label,
+        case.rise_m,
+        {"case": name, "level": level},
+        case.build_base(),
+        case.level + level,
+    )
+
+
+def load_mesh_file(
+    path: str | Path,
+    supports: list[str] | None,
+    level: int = 0,
+    formfound: bool = False,
+) -> ShellInput:
+    """A user's quad mesh from OBJ.
+
+    ``supports``: support rules (:mod:`fabshell.supports`); when None, a
+    ``<name>.tags.json`` sidecar next to the file is used if there is one.
+    A plan (``formfound`` False) must be flat (one z); its faces are turned
+    counter-clockwise seen from +z if they all run the other way, and it is
+    moved to z = 0 (the support plane).  A form-found mesh keeps its
+    geometry; its faces must be counter-clockwise seen from above
+    (outward normals up), else they are all reversed.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"mesh file {path} does not exist")
+    obj = read_obj(path)
+    v = obj.vertices.copy()
+    faces = obj.faces
+    if level < 0:
+        raise InputError(f"--level must be >= 0, got {level}")
+    bad = np.flatnonzero(~np.all(np.isfinite(v), axis=1))
+    if bad.size:
+        from .errors import format_ids
+
+        raise InputError(f"{path}: vertices {format_ids(bad)} have NaN or infinite coordinates")
+    z_offset = 0.0
+    if not formfound:
+        zr = float(np.ptp(v[:, 2])) if len(v) else 0.0
+        size = float(np.max(np.ptp(v[:, :2], axis=0))) if len(v) else 0.0
+        if zr > 1e-9 * max(size, 1.0):
+            raise InputError(
+                f"{path}: the mesh is not a plan (z varies by {zr:.4g} m); give a flat plan, "
+                "or use --formfound for a mesh that was form-found elsewhere"
+            )
+        z_offset = float(v[0, 2]) if len(v) else 0.0
+        v[:, 2] = 0.0
+        # orientation is checked on the validated topology
+        mesh = QuadMesh(v, faces)
+        faces = orient_plan(v, faces)
+    else:
+        mesh = QuadMesh(v, faces)
+        # outward normals up: total vector area has positive z
+        p = mesh.face_points()
+        area_z = float(np.sum(np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])[:, 2]))
+        if area_z < 0:
+            faces = faces[:, ::-1].copy()
+    mesh = QuadMesh(v, faces)
+    if supports:
+        mask = support_mask(mesh, supports)
+        rule = list(supports)
+    elif tags_path(path).is_file():
+        ids = read_vertex_ids(tags_path(path), "support")
+        if ids.size and ids.max() >= mesh.n_vertices:
+            raise InputError(
+                f"{tags_path(path)}: support ids exceed the mesh's {mesh.n_vertices} vertices"
+            )
+        mask = np.zeros(mesh.n_vertices, bool)
+        mask[ids] = True
+        rule = [str(tags_path(path))]
+    else:
+        raise InputError(
+            f"{path}: no supports given; use --supports boundary, --supports FILE.json, "
+            "or another rule (see fabshell formfind --help)"
+        )
+    base = mesh.with_tags(tags_from_supports(mesh, mask))
+    mesh = subdivide(base, level)
+    return ShellInput(
+        mesh,
+        path.stem,
+        None,
+        {
+            "mesh_file": str(path),
+            "supports": rule,
+            "level": level,
+            "plan_z_offset_m": z_offset,
+            "formfound": formfound,
+        },
+        base,
+        level,
+    )

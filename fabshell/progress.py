@@ -1,0 +1,65 @@
+"""Progress lines for long steps: on stderr when it is a terminal, and in a log.
+
+A :class:`Progress` is a callable taking one status line.  Stages accept
+any ``callable(str)`` (or None) so that kernels stay free of I/O; the CLI
+passes a :class:`Progress`.  On a terminal, lines overwrite each other
+(``\\r``) until a stage ends (:meth:`done`); with ``--quiet`` or when stderr
+is not a terminal nothing is printed.  Every line also goes to the log (a
+list kept in memory, written into the package as ``fabshell.log``).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+
+class Progress:
+    def __init__(self, enabled: bool | None = None, stream=None, min_interval_s: float = 0.1):
+        self.stream = stream if stream is not None else sys.stderr
+        if enabled is None:
+            enabled = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.enabled = enabled
+        self.min_interval_s = min_interval_s
+        self.t0 = time.perf_counter()
+        self._last = 0.0
+        self._width = 0
+        self.log: list[str] = []
+
+    def _stamp(self) -> str:
+        return f"[{time.perf_counter() - self.t0:7.1f} s]"
+
+    def __call__(self, message: str) -> None:
+        self.log.append(f"{self._stamp()} {message}")
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if now - self._last < self.min_interval_s:
+            return
+        self._last = now
+        line = f"{self._stamp()} {message}"
+        pad = max(self._width - len(line), 0)
+        self.stream.write("\r" + line + " " * pad)
+        self.stream.flush()
+        self._width = len(line)
+
+    def done(self, message: str) -> None:
+        """End a stage with a line that stays."""
+        self.log.append(f"{self._stamp()} {message}")
+        if not self.enabled:
+            return
+        line = f"{self._stamp()} {message}"
+        pad = max(self._width - len(line), 0)
+        self.stream.write("\r" + line + " " * pad + "\n")
+        self.stream.flush()
+        self._width = 0
+        self._last = 0.0
+
+    def text(self) -> str:
+        return "\n".join(self.log) + "\n"
+
+
+def call(progress, message: str) -> None:
+    """Call ``progress(message)`` if a progress callable was given."""
+    if progress is not None:
+        progress(message)

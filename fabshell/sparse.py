@@ -1,0 +1,115 @@
+"""Sparse symmetric positive-definite solves for the mesh-sized systems of fabshell.
+
+SciPy's SuperLU with its default column ordering fills in badly on mesh
+matrices; a geometric nested-dissection ordering (recursive coordinate
+bisection of the mesh vertices, separators last) halves the work.  When a
+matrix changes a little from one solve to the next (Newton iterations),
+:class:`ChordSolver` keeps the old factorisation until the caller asks for
+a new one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+
+def nested_dissection(
+    points: np.ndarray, adjacency: sp.csr_matrix, leaf_size: int = 64
+) -> np.ndarray:
+    """A fill-reducing order of graph nodes with coordinates ``points (n, d)``.
+
+    Recursively splits the nodes at the median of their longest extent; the
+    nodes of one half that touch the other half form the separator, ordered
+    after both halves.  Returns a permutation ``(n,) int``.
+    """
+    n = len(points)
+    adjacency = adjacency.tocsr()
+    out: list[np.ndarray] = []
+    # explicit stack of (node ids, separator-to-append-after) to avoid recursion limits
+    stack: list[tuple[str, np.ndarray]] = [("split", np.arange(n))]
+    while stack:
+        kind, idx = stack.pop()
+        if kind == "emit":
+            out.append(idx)
+            continue
+        if len(idx) <= leaf_size:
+            out.append(idx)
+            continue
+        p = points[idx]
+        ax = int(np.argmax(p.max(axis=0) - p.min(axis=0)))
+        med = np.median(p[:, ax])
+        left = p[:, ax] < med
+        if left.all() or not left.any():
+            out.append(idx)
+            continue
+        L, R = idx[left], idx[~left]
+        in_r = np.zeros(n, bool)
+        in_r[R] = True
+        sub = adjacency[L]
+        touches = np.zeros(len(L), bool)
+        rows = np.repeat(np.arange(len(L)), np.diff(sub.indptr))
+        touches[rows[in_r[sub.indices]]] = True
+        sep, L2 = L[touches], L[~touches]
+        # processed in stack order: L2, R, then emit sep
+        stack.append(("emit", sep))
+        stack.append(("split", R))
+        stack.append(("split", L2))
+    return np.concatenate(out) if out else np.arange(0)
+
+
+def dof_order(vertex_order: np.ndarray, free: np.ndarray) -> np.ndarray:
+    """Expand a vertex order to free-coordinate indices (``free (n, 3) bool``)."""
+    dofs = (3 * vertex_order[:, None] + np.arange(3)[None]).reshape(-1)
+    flat = free.reshape(-1)
+    pos = np.full(flat.size, -1, np.int64)
+    pos[np.flatnonzero(flat)] = np.arange(int(flat.sum()))
+    perm = pos[dofs]
+    return perm[perm >= 0]
+
+
+class SPDFactor:
+    """SuperLU factorisation of an SPD matrix in a given symmetric order."""
+
+    def __init__(self, A: sp.spmatrix, perm: np.ndarray | None):
+        A = A.tocsc()
+        self.perm = perm
+        Ap = A if perm is None else A[perm][:, perm].tocsc()
+        self.lu = spla.splu(
+            Ap,
+            permc_spec="NATURAL" if perm is not None else "COLAMD",
+            diag_pivot_thresh=0.0,
+            options={"SymmetricMode": True},
+        )
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        if self.perm is None:
+            return self.lu.solve(b)
+        y = np.empty_like(b)
+        y[self.perm] = self.lu.solve(b[self.perm])
+        return y
+
+
+class ChordSolver:
+    """One factorisation, reused for several right-hand sides and iterations.
+
+    Newton-type loops call :meth:`refresh` when the matrix has changed
+    enough that the old factor slows convergence (the chord method in
+    between: each reuse costs two triangular solves instead of a
+    factorisation).
+    """
+
+    def __init__(self, perm: np.ndarray | None = None):
+        self.perm = perm
+        self.factor: SPDFactor | None = None
+        self.factorizations = 0
+
+    def refresh(self, A: sp.spmatrix) -> None:
+        self.factor = SPDFactor(A, self.perm)
+        self.factorizations += 1
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        if self.factor is None:
+            raise RuntimeError("ChordSolver.solve before refresh")
+        return self.factor.solve(b)

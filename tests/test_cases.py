@@ -1,0 +1,65 @@
+import numpy as np
+import pytest
+from conftest import formfound
+
+from fabshell.cases import case_names, get_case
+from fabshell.errors import InputError
+from fabshell.mesh import VertexTag
+
+EXPECTED_N = {
+    "c1-912": 912,
+    "c1-512": 512,
+    "c1-384": 384,
+    "c1-768": 768,
+    "c2-48": 48,
+    "c2-192": 192,
+    "c2-768": 768,
+    "c2-3072": 3072,
+}
+
+
+def test_the_eight_cases_exist_with_their_face_counts():
+    assert set(case_names()) == set(EXPECTED_N)
+    for name, n in EXPECTED_N.items():
+        assert get_case(name).plan().n_faces == n
+
+
+@pytest.mark.parametrize("name", list(EXPECTED_N))
+def test_mean_edge_length_within_10_percent_of_the_paper(name):
+    st = formfound(name)
+    ours = st.relaxed.mesh.mean_edge_length()
+    paper = get_case(name).paper.l_avg_m
+    assert abs(ours / paper - 1) <= 0.10, (ours, paper)
+    assert st.relaxed.converged
+
+
+def test_singularities_and_supports():
+    def interior_valence(name, val):
+        m = get_case(name).plan()
+        return int(np.sum((m.valence == val) & ~m.boundary_vertex_mask))
+
+    assert interior_valence("c1-912", 3) == 0 and interior_valence("c1-912", 5) == 0
+    assert interior_valence("c1-384", 6) == 1
+    assert interior_valence("c1-768", 6) == 2
+    assert interior_valence("c2-48", 3) == 4
+    assert interior_valence("c2-3072", 3) == 4
+    # c1-912: every boundary vertex but the four corners is a support
+    m = get_case("c1-912").plan()
+    b = m.boundary_vertex_mask
+    assert np.sum(b & (m.tags == VertexTag.SUPPORT)) == b.sum() - 4
+    # c1-512: the short sides (17 vertices each) are supported
+    m = get_case("c1-512").plan()
+    assert np.sum(m.tags == VertexTag.SUPPORT) == 34
+    # c2-48: supports on 4 arcs of 45 degrees centred on the diagonals
+    m = get_case("c2-48").plan()
+    sup = m.vertices[m.tags == VertexTag.SUPPORT]
+    ang = np.degrees(np.arctan2(sup[:, 1], sup[:, 0])) % 90
+    assert np.all(np.abs(ang - 45) <= 22.5 + 1e-9) and len(sup) == 12
+
+
+def test_c2_family_names_resolve():
+    assert get_case("c2-12288").plan().n_faces == 12288
+    with pytest.raises(InputError, match="unknown case"):
+        get_case("c2-100")
+    with pytest.raises(InputError, match="known cases"):
+        get_case("nope")
