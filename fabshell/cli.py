@@ -36,6 +36,45 @@ def _add_input_args(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_run_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("elements and tolerances (defaults: SPEC section 7)")
+    g.add_argument(
+        "--thickness",
+        type=float,
+        metavar="M",
+        dest="thickness_m",
+        help="element thickness, m (0.10)",
+    )
+    g.add_argument(
+        "--bevel", choices=["mold", "prism", "exact"], dest="bevel_mode", help="bevel mode (mold)"
+    )
+    g.add_argument(
+        "--tol-congruence-mm", type=float, help="congruence of solids to their mold, mm (1.0)"
+    )
+    g.add_argument("--tol-planar-mm", type=float, help="planarity of faces, mm (0.5)")
+    g.add_argument(
+        "--tol-surface-m", type=float, help="distance of vertices to the design surface, m (0.05)"
+    )
+    g.add_argument("--tol-facing-rad", type=float, help="facing deviation of contacts, rad (0.035)")
+    g.add_argument("--tol-volume-spread", type=float, help="the paper's similarity error (0.005)")
+    g.add_argument(
+        "--criteria",
+        choices=["fabshell", "paper"],
+        help="fabshell: every tolerance (default); paper: only volume spread, facing and surface",
+    )
+    g.add_argument("--seed", type=int, help="seed of the clustering (0)")
+    g.add_argument(
+        "--allow-flip",
+        action="store_true",
+        default=None,
+        help="mirror images may share a mold (prism only)",
+    )
+    g.add_argument(
+        "--density", type=float, dest="density_kg_m3", metavar="KG_M3", help="for the BOM (2400)"
+    )
+    g.add_argument("--max-seconds", type=float, help="time budget of the k search, s (120)")
+
+
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.add_argument("--verbose", action="store_true", help="show tracebacks of errors")
@@ -59,6 +98,21 @@ def build_parser() -> argparse.ArgumentParser:
     _add_input_args(p)
     p.add_argument("--out", metavar="DIR", help="output folder (default exports/<name>-formfind)")
     p.add_argument("--force", action="store_true", help="replace an existing output folder")
+    _common(p)
+
+    p = sub.add_parser(
+        "run",
+        help="the whole pipeline: form finding, design surface, k search, fabrication package",
+        description="Form-find, planarize, fit the design surface, find the fewest sets of congruent "
+        "elements that meet every tolerance, and write the package (default exports/<case>/).",
+    )
+    _add_input_args(p)
+    _add_run_args(p)
+    p.add_argument("--out", metavar="DIR", help="package folder (default exports/<name>)")
+    p.add_argument("--force", action="store_true", help="replace an existing package")
+    p.add_argument(
+        "--no-brep", action="store_true", help="skip the STEP/IGES files (manifest and meshes only)"
+    )
     _common(p)
 
     p = sub.add_parser("bench", help="benchmarks; results go to docs/benchmarks.md")
@@ -140,13 +194,54 @@ def cmd_formfind(args) -> int:
     return 0
 
 
+def _run_parameters(args):
+    from .params import PARAMETERS, RunParameters
+
+    values = {}
+    for key in PARAMETERS:
+        v = getattr(args, key, None)
+        if v is not None:
+            values[key] = v
+    return RunParameters.from_dict(values, "command line")
+
+
+def cmd_run(args) -> int:
+    from .errors import ConvergenceError
+    from .outdir import check_writable, staged_directory
+    from .package import summary_line, write_package
+    from .pipeline import run_shell
+    from .progress import Progress
+
+    shell = _shell_input(args)
+    params = _run_parameters(args)
+    ff = _formfind_options(args, shell)
+    out = Path(args.out) if args.out else Path("exports") / shell.name
+    check_writable(out, args.force)
+    progress = Progress(enabled=False if args.quiet else None)
+    result = run_shell(shell, params, ff, progress)
+    with staged_directory(out, args.force) as tmp:
+        manifest = write_package(
+            tmp, result, progress.text(), brep=not args.no_brep, progress=progress
+        )
+    progress.done("package written")
+    print(summary_line(manifest))
+    print(f"k: {manifest['k_established']}")
+    print(f"package: {out}")
+    if not manifest["feasible"]:
+        raise ConvergenceError(
+            f"no k met every tolerance; the package holds the best k found ({manifest['k']}); "
+            f"failing: {', '.join(manifest['failing'])}"
+        )
+    return 0
+
+
 def cmd_bench(args) -> int:
     from .bench import bench_formfind
 
     return bench_formfind(args.cases, args.md, quiet=args.quiet)
 
 
-COMMANDS = {"cases": cmd_cases, "formfind": cmd_formfind, "bench": cmd_bench}
+COMMANDS = {"cases": cmd_cases, "formfind": cmd_formfind, "run": cmd_run, "bench": cmd_bench}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -85,3 +85,158 @@ def run_formfind(
     call(progress, f"form finding done in {time.perf_counter() - t:.2f} s")
     planar = planarize(relaxed.mesh, progress=progress)
     return FormFindStage(shell, options, relaxed, planar)
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """Everything ``fabshell run`` computed; the package writer and the reports read it.
+
+    ``planar`` is the planarized mesh made exactly symmetric; ``optimized``
+    the final mesh; ``metrics`` measured on the final solids with distances
+    taken on the OCCT surface; ``surface_fit_occ_m`` the fit's largest
+    deviation measured on the OCCT surface.
+    """
+
+    shell: ShellInput
+    params: object
+    stage: FormFindStage | None
+    planar: QuadMesh
+    symmetry: object
+    design: object
+    search: object
+    optimized: QuadMesh
+    molds: object
+    metrics: object
+    polish: dict
+    surface_fit_occ_m: float
+    timings_s: dict
+
+
+def run_shell(
+    shell: ShellInput,
+    params=None,
+    formfind_options: FormFindOptions | None = None,
+    progress=None,
+    formfound: bool = False,
+) -> RunResult:
+    """The whole pipeline of SPEC section 1 for one shell.
+
+    ``formfound``: the input mesh is already form-found (3D); start at
+    planarization.
+    """
+    from dataclasses import replace
+
+    from .metrics import measure
+    from .occ import OCCDesign
+    from .optimize import minimax_bevels, optimize
+    from .params import RunParameters
+    from .search import MergeSearch
+    from .surface import build_design_surface
+    from .symmetry import detect_symmetry, symmetrize
+
+    params = params or RunParameters()
+    timings: dict[str, float] = {}
+    t = time.perf_counter()
+    if formfound:
+        stage = None
+        planar_res = planarize(shell.mesh, progress=progress)
+        planar = planar_res.mesh
+        timings["planarize"] = planar_res.seconds
+        stage = FormFindStage(shell, formfind_options or FormFindOptions(), None, planar_res)
+    else:
+        stage = run_formfind(shell, formfind_options, progress)
+        planar = stage.planar.mesh
+        timings["formfind"] = stage.relaxed.seconds
+        timings["planarize"] = stage.planar.seconds
+    t = time.perf_counter()
+    sym = detect_symmetry(planar)
+    planar = symmetrize(planar, sym)
+    timings["symmetry"] = time.perf_counter() - t
+    call(progress, f"symmetry: g = {sym.g}, {sym.n_orbits} orbits")
+    t = time.perf_counter()
+    design = build_design_surface(planar)
+    occ = OCCDesign(design)
+    fit_occ = float(np.max(occ.vertex_distances(planar.vertices)))
+    timings["design_surface"] = time.perf_counter() - t
+    t = time.perf_counter()
+    search = MergeSearch(planar, design, sym, params, progress=progress)
+    result = search.run()
+    timings["search"] = time.perf_counter() - t
+    call(progress, f"k search: k = {result.k} ({result.established[:60]}...)")
+    # nlopt on F_t under the tolerance constraints, from the search's answer
+    t = time.perf_counter()
+    st = result.state
+    a = result.assignment
+    prob = search._problem(a, st, st.orbit_label)
+    prob.opt = replace(
+        search.opt,
+        algorithm=params.extra.get("nlopt_algorithm", "LD_MMA"),
+        polish=True,
+        max_evaluations=int(params.extra.get("polish_evaluations", 150)),
+        lsq_rounds=1,
+        lm_iterations=1,
+    )
+    z0 = prob.initial_z()
+    f0 = float(prob.objective(z0))
+    x, bevels = st.x, st.slot_bevels
+    polish = {"algorithm": prob.opt.algorithm, "objective_before": f0}
+    if prob.opt.max_evaluations > 0:
+        res = optimize(prob, z0, progress)
+        m_new, _ = search.measure(res.vertices, a, res.bevels)
+        accepted = res.feasible and m_new.feasible
+        polish.update(
+            objective_after=res.objective, evaluations=res.nlopt_evaluations, accepted=accepted
+        )
+        if accepted:
+            x, bevels = res.vertices, res.bevels
+    # the best bevels for the final geometry (largest facing deviation minimised)
+    if search.mode.value == "mold":
+        b_lp, dev = minimax_bevels(prob, x)
+        m_old, _ = search.measure(x, a, bevels)
+        if b_lp is not None and dev <= m_old.facing_deviation_rad.value:
+            m_lp, _ = search.measure(x, a, b_lp)
+            if m_lp.feasible or not m_old.feasible:
+                bevels = b_lp
+                polish["minimax_facing_rad"] = dev
+    timings["polish"] = time.perf_counter() - t
+    # final figures: solids from NumPy, distances on the OCCT surface and curves
+    t = time.perf_counter()
+    optimized = planar.with_vertices(x)
+    from .molds import build_molds
+
+    ms = build_molds(optimized, x, a, bevels, params.thickness_m, search.mode)
+    d = occ.vertex_distances(x)
+    e = optimized.edges
+    cen = x[optimized.faces].mean(axis=1)
+    pts = np.vstack([0.5 * (x[e[:, 0]] + x[e[:, 1]]), cen])
+    chord = occ.surface_distances(pts)
+    _, uv = design.surface.closest_points(cen)
+    metrics = measure(
+        optimized,
+        ms.elements.vertices,
+        a,
+        ms.molds,
+        d,
+        chord,
+        design.surface.normals(uv),
+        search.ref_area,
+        params.tolerances,
+        params.thickness_m,
+        outline_only=search.mode.value == "exact",
+    )
+    timings["measure"] = time.perf_counter() - t
+    return RunResult(
+        shell=shell,
+        params=params,
+        stage=stage,
+        planar=planar,
+        symmetry=sym,
+        design=design,
+        search=result,
+        optimized=optimized,
+        molds=ms,
+        metrics=metrics,
+        polish=polish,
+        surface_fit_occ_m=fit_occ,
+        timings_s=timings,
+    )

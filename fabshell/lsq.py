@@ -1,0 +1,105 @@
+"""A sparse Levenberg-Marquardt solver for ``min |r(z)|^2`` (feasibility phase).
+
+Each step solves ``(J^T J + mu D) dz = -J^T r`` (``D`` the diagonal of
+``J^T J``, Marquardt's scaling) with a sparse factorisation; ``mu`` shrinks
+after a successful step and grows after a rejected one.  On a problem whose
+residuals can all reach zero it converges quadratically, which is what the
+congruence equations of a merge are when the merge is possible.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from .sparse import SPDFactor
+
+
+@dataclass(frozen=True)
+class LMResult:
+    z: np.ndarray
+    cost: float  # 0.5 |r|^2
+    iterations: int
+    evaluations: int
+    stopped: str
+    seconds: float
+
+
+def levenberg_marquardt(
+    fun,
+    jac,
+    z0: np.ndarray,
+    done=None,
+    give_up=None,
+    max_iterations: int = 60,
+    max_seconds: float = 60.0,
+    mu0: float = 1e-3,
+    progress=None,
+) -> LMResult:
+    """Minimise ``0.5 |fun(z)|^2``.
+
+    ``jac(z)`` returns the sparse Jacobian; ``done(z, r)`` may end the run
+    early (e.g. once every tolerance holds), ``give_up(iteration, z)`` too
+    (e.g. when the point is still far from feasible after a few steps).  Stops on ``done``, on a
+    relative cost decrease below 1e-6 over three accepted steps, or on the
+    limits.
+    """
+    t0 = time.perf_counter()
+    z = np.asarray(z0, float).copy()
+    r = fun(z)
+    cost = 0.5 * float(r @ r)
+    mu = mu0
+    evals = 1
+    stall = 0
+    it = 0
+    stopped = "max iterations"
+    for it in range(1, max_iterations + 1):
+        if done is not None and done(z, r):
+            stopped = "tolerances met"
+            break
+        J = jac(z).tocsr()
+        g = J.T @ r
+        H = (J.T @ J).tocsc()
+        d = H.diagonal().copy()
+        d = np.where(d > 0, d, 1.0)
+        accepted = False
+        for _ in range(12):
+            A = H + sp.diags(mu * d + 1e-12 * d.max())
+            try:
+                step = -SPDFactor(A, None).solve(g)
+            except RuntimeError:
+                mu *= 10
+                continue
+            zn = z + step
+            rn = fun(zn)
+            evals += 1
+            cn = 0.5 * float(rn @ rn)
+            if np.isfinite(cn) and cn < cost:
+                rel = (cost - cn) / max(cost, 1e-300)
+                z, r, cost = zn, rn, cn
+                mu = max(mu / 3.0, 1e-12)
+                accepted = True
+                stall = stall + 1 if rel < 1e-6 else 0
+                break
+            mu *= 4.0
+        if progress:
+            progress(f"least squares: iteration {it}, cost {cost:.4g}")
+        if not accepted:
+            stopped = "no decrease"
+            break
+        if give_up is not None and give_up(it, z):
+            stopped = "gave up"
+            break
+        if stall >= 3:
+            stopped = "converged"
+            break
+        if time.perf_counter() - t0 > max_seconds:
+            stopped = "time"
+            break
+    else:
+        if done is not None and done(z, r):
+            stopped = "tolerances met"
+    return LMResult(z, cost, it, evals, stopped, time.perf_counter() - t0)

@@ -1,0 +1,237 @@
+"""Every metric of SPEC section 7, computed from element vertices alone.
+
+Nothing here knows how the geometry was optimized: the inputs are the
+elements' 8 vertices, the molds' 8 vertices, which mold each element uses
+(and with which vertex correspondence), the mesh, and distances to the
+design surface measured by the caller (OCCT for reported figures).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .geometry import apply_rigid, diagonal_distance, face_areas, kabsch
+from .mesh import QuadMesh
+
+# Faces of an element, outward, as vertex indices into its 8 vertices
+# (bottom 0-3, top 4-7; the bottom runs counter-clockwise about the outward
+# normal n, so the bottom face is reversed).
+HEXA_FACES = np.array(
+    [[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]]
+)
+
+
+def volumes(V: np.ndarray) -> np.ndarray:
+    """``(N,)`` volumes of solids with 8 vertices ``(N, 8, 3)`` and planar faces, m^3.
+
+    Divergence theorem over the six faces (each split into two triangles),
+    exact for planar faces.
+    """
+    F = V[:, HEXA_FACES]  # (N, 6, 4, 3)
+    a, b, c, d = F[:, :, 0], F[:, :, 1], F[:, :, 2], F[:, :, 3]
+    t1 = np.einsum("nfi,nfi->nf", a, np.cross(b, c))
+    t2 = np.einsum("nfi,nfi->nf", a, np.cross(c, d))
+    return (t1 + t2).sum(axis=1) / 6.0
+
+
+def side_face_normals(V: np.ndarray) -> np.ndarray:
+    """``(N, 4, 3)`` outward unit normals of the side faces (b_j, b_j+1, t_j+1, t_j)."""
+    b, t = V[:, :4], V[:, 4:]
+    b1, t1 = np.roll(b, -1, axis=1), np.roll(t, -1, axis=1)
+    n = np.cross(t1 - b, t - b1)
+    return n / np.linalg.norm(n, axis=2, keepdims=True)
+
+
+def face_planarity_of_solids(V: np.ndarray) -> np.ndarray:
+    """``(N,)`` largest diagonal distance over the six faces of each solid, metres."""
+    F = V[:, HEXA_FACES].reshape(-1, 4, 3)
+    return np.abs(diagonal_distance(F)).reshape(len(V), 6).max(axis=1)
+
+
+def contacts(mesh: QuadMesh) -> np.ndarray:
+    """``(c, 4) int``: ``(face a, side a, face b, side b)`` for every interior edge once."""
+    ef, es = mesh.edge_faces, mesh.edge_sides
+    inner = ef[:, 1] >= 0
+    return np.column_stack([ef[inner, 0], es[inner, 0], ef[inner, 1], es[inner, 1]])
+
+
+def contact_angles(V: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """``(c,)`` angle between the two contacting side faces of each contact, radians."""
+    s = side_face_normals(V)
+    sa = s[pairs[:, 0], pairs[:, 1]]
+    sb = s[pairs[:, 2], pairs[:, 3]]
+    cos = np.clip(-np.einsum("ij,ij->i", sa, sb), -1.0, 1.0)
+    # arccos loses precision near 0: use the cross product's length as well
+    sin = np.linalg.norm(np.cross(sa, -sb), axis=1)
+    return np.arctan2(sin, cos)
+
+
+def mold_fit(target: np.ndarray, cluster: np.ndarray, molds: np.ndarray, points=slice(None)):
+    """Best proper rigid motion of each element's mold onto the element.
+
+    ``target (N, 8, 3)``: element vertices in mold order; ``points``: which of
+    the 8 to fit and measure (all for solids; the bottom 4 for outlines).
+    Returns ``(R (N, 3, 3), t (N, 3), error (N,))``: ``error`` is the largest
+    distance between corresponding vertices after the fit, metres.
+    """
+    target = target[:, points]
+    M = molds[cluster][:, points]
+    R, t = kabsch(M, target)
+    err = np.linalg.norm(apply_rigid(R, t, M) - target, axis=2).max(axis=1)
+    return R, t, err
+
+
+def volume_spread(vol: np.ndarray, cluster: np.ndarray, k: int) -> np.ndarray:
+    """``(k,)``: the paper's similarity error per cluster, (V_max - V_mean) / V_mean."""
+    vmax = np.full(k, -np.inf)
+    np.maximum.at(vmax, cluster, vol)
+    mean = np.bincount(cluster, vol, k) / np.maximum(np.bincount(cluster, minlength=k), 1)
+    return (vmax - mean) / mean
+
+
+@dataclass(frozen=True)
+class MetricValue:
+    value: float
+    tolerance: float | None
+    unit: str
+
+    @property
+    def passed(self) -> bool:
+        return self.tolerance is None or bool(self.value <= self.tolerance)
+
+    def to_dict(self) -> dict:
+        return {
+            "value": self.value,
+            "tolerance": self.tolerance,
+            "unit": self.unit,
+            "pass": self.passed,
+        }
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """The metrics of SPEC section 7, each with its tolerance (None: reported only)."""
+
+    volume_spread: MetricValue
+    congruence_error_mm: MetricValue
+    facing_deviation_rad: MetricValue
+    joint_gap_mm: MetricValue
+    surface_deviation_m: MetricValue
+    chord_deviation_m: MetricValue
+    planarity_mm: MetricValue
+    orientation_rad: MetricValue
+    area_ratio_min: float
+    per_element_congruence_mm: np.ndarray
+    per_cluster_volume_spread: np.ndarray
+
+    @property
+    def degenerate(self) -> bool:
+        """Faces flipped away from the surface normal or shrunk below half their area."""
+        return not (self.orientation_rad.passed and self.area_ratio_min >= 0.5)
+
+    @property
+    def feasible(self) -> bool:
+        return all(m.passed for m in self.tolerance_metrics().values()) and not self.degenerate
+
+    def tolerance_metrics(self) -> dict[str, MetricValue]:
+        return {
+            "volume_spread": self.volume_spread,
+            "congruence_error_mm": self.congruence_error_mm,
+            "facing_deviation_rad": self.facing_deviation_rad,
+            "surface_deviation_m": self.surface_deviation_m,
+            "planarity_mm": self.planarity_mm,
+        }
+
+    def failing(self) -> list[str]:
+        bad = [k for k, m in self.tolerance_metrics().items() if not m.passed]
+        if self.degenerate:
+            bad.append("degenerate faces")
+        return bad
+
+    def to_dict(self) -> dict:
+        d = {
+            name: getattr(self, name).to_dict()
+            for name in (
+                "volume_spread",
+                "congruence_error_mm",
+                "facing_deviation_rad",
+                "joint_gap_mm",
+                "surface_deviation_m",
+                "chord_deviation_m",
+                "planarity_mm",
+            )
+        }
+        d["non_degenerate"] = {
+            "orientation_max_rad": self.orientation_rad.value,
+            "orientation_tolerance_rad": self.orientation_rad.tolerance,
+            "area_ratio_min": self.area_ratio_min,
+            "area_ratio_tolerance": 0.5,
+            "pass": not self.degenerate,
+        }
+        return d
+
+    def values(self) -> dict[str, float]:
+        return {k: v["value"] for k, v in self.to_dict().items() if "value" in v}
+
+
+def measure(
+    mesh: QuadMesh,
+    element_vertices: np.ndarray,
+    assignment,
+    mold_vertices: np.ndarray,
+    vertex_distance_m: np.ndarray,
+    chord_distance_m: np.ndarray,
+    surface_normals_at_centroids: np.ndarray,
+    reference_areas: np.ndarray,
+    tolerances,
+    thickness_m: float,
+    outline_only: bool = False,
+) -> Metrics:
+    """All metrics from the final geometry.
+
+    ``assignment``: a :class:`~fabshell.clustering.Assignment` (cluster and
+    vertex correspondence of every element); ``outline_only``: measure the
+    congruence on the bottom (panel outline) vertices, as for ``exact``
+    bevels where only the outline repeats.
+    ``vertex_distance_m (n,)``: each mesh vertex's distance to its design
+    target (surface, or boundary curve); ``chord_distance_m``: distances of
+    edge midpoints and face centroids to the surface;
+    ``surface_normals_at_centroids (N, 3)``; ``reference_areas (N,)``: face
+    areas after planarization; ``tolerances``: a
+    :class:`~fabshell.params.Tolerances`.
+    """
+    V = element_vertices
+    cluster = assignment.labels
+    k = int(mold_vertices.shape[0])
+    vol = volumes(V)
+    spread = volume_spread(vol, cluster, k)
+    pts = slice(0, 4) if outline_only else slice(None)
+    _, _, cong = mold_fit(assignment.to_mold_order(V), cluster, mold_vertices, pts)
+    pairs = contacts(mesh)
+    ang = contact_angles(V, pairs) if len(pairs) else np.zeros(0)
+    P = mesh.face_points()
+    planarity = np.abs(diagonal_distance(P))
+    n_face = np.cross(P[:, 2] - P[:, 0], P[:, 3] - P[:, 1])
+    n_face /= np.linalg.norm(n_face, axis=1, keepdims=True)
+    orient = np.arccos(np.clip(np.einsum("ij,ij->i", n_face, surface_normals_at_centroids), -1, 1))
+    area_ratio = face_areas(P) / reference_areas
+    tol = tolerances
+    return Metrics(
+        volume_spread=MetricValue(float(spread.max()), tol.volume_spread, "1"),
+        congruence_error_mm=MetricValue(float(cong.max() * 1e3), tol.congruence_mm, "mm"),
+        facing_deviation_rad=MetricValue(
+            float(ang.max() / 2 if ang.size else 0.0), tol.facing_rad, "rad"
+        ),
+        joint_gap_mm=MetricValue(
+            float(thickness_m * np.tan(ang.max()) * 1e3 if ang.size else 0.0), None, "mm"
+        ),
+        surface_deviation_m=MetricValue(float(vertex_distance_m.max()), tol.surface_m, "m"),
+        chord_deviation_m=MetricValue(float(chord_distance_m.max()), None, "m"),
+        planarity_mm=MetricValue(float(planarity.max() * 1e3), tol.planar_mm, "mm"),
+        orientation_rad=MetricValue(float(orient.max()), 0.5, "rad"),
+        area_ratio_min=float(area_ratio.min()),
+        per_element_congruence_mm=cong * 1e3,
+        per_cluster_volume_spread=spread,
+    )

@@ -1,0 +1,171 @@
+"""Parameters and tolerances: one frozen, documented, validated place.
+
+Units are in the names.  Every value is checked once, at the entry point,
+with a message that names the key, the value and what is allowed; the
+config file (``fabshell run --config design.toml``) and the command line
+map onto the same fields.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+
+from .elements import BevelMode
+from .errors import InputError
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """What every result must meet (SPEC section 7); ``None`` turns a tolerance off.
+
+    ``congruence_mm``: largest distance between corresponding solid vertices
+    of an element and its mold after the best rigid fit.  ``planar_mm``:
+    largest diagonal distance of a face.  ``surface_m``: largest distance of a
+    vertex to the design surface (boundary vertices: to their boundary curve).
+    ``facing_rad``: half the largest angle between contacting side faces.
+    ``volume_spread``: the paper's similarity error (dimensionless).
+    """
+
+    congruence_mm: float | None = 1.0
+    planar_mm: float | None = 0.5
+    surface_m: float | None = 0.05
+    facing_rad: float | None = 0.035
+    volume_spread: float | None = 0.005
+
+    @classmethod
+    def paper(cls) -> Tolerances:
+        """The paper's own criteria: only volume spread, facing and surface deviation."""
+        return cls(congruence_mm=None, planar_mm=None)
+
+
+# (default, low, high, unit, help) for every run parameter; the template of
+# `fabshell init` and the validation share this table.
+PARAMETERS: dict[str, tuple] = {
+    "thickness_m": (0.10, 1e-3, 2.0, "m", "element thickness tau"),
+    "bevel_mode": ("mold", None, None, "", "mold (one bevel per cluster edge slot), prism, exact"),
+    "tol_congruence_mm": (1.0, 1e-3, 1000.0, "mm", "congruence of every solid vertex to its mold"),
+    "tol_planar_mm": (0.5, 1e-3, 100.0, "mm", "planarity (diagonal distance) of every face"),
+    "tol_surface_m": (0.05, 1e-4, 10.0, "m", "distance of every vertex to the design surface"),
+    "tol_facing_rad": (0.035, 1e-4, 1.0, "rad", "half the angle between contacting side faces"),
+    "tol_volume_spread": (
+        0.005,
+        1e-6,
+        1.0,
+        "",
+        "the paper's similarity error (V_max - V_mean) / V_mean",
+    ),
+    "criteria": (
+        "fabshell",
+        None,
+        None,
+        "",
+        "fabshell (every tolerance) or paper (volume spread, facing, surface only)",
+    ),
+    "seed": (0, 0, 2**31 - 1, "", "seed of the clustering (which face seeds first)"),
+    "allow_flip": (
+        False,
+        None,
+        None,
+        "",
+        "let mirror-image faces share a mold (prism elements only)",
+    ),
+    "w_similarity": (1.0, 0.0, 1e6, "", "omega_s, weight of F_s"),
+    "w_approximation": (0.5, 0.0, 1e6, "", "omega_a, weight of F_a"),
+    "w_facing": (1.0, 0.0, 1e6, "", "omega_f, weight of F_f"),
+    "density_kg_m3": (2400.0, 1.0, 50000.0, "kg/m3", "material density for the bill of materials"),
+    "max_seconds": (120.0, 1.0, 1e6, "s", "time budget of the k search"),
+}
+
+
+@dataclass(frozen=True)
+class RunParameters:
+    """Everything ``fabshell run`` takes besides the input shell (see :data:`PARAMETERS`)."""
+
+    thickness_m: float = 0.10
+    bevel_mode: BevelMode = BevelMode.MOLD
+    tol_congruence_mm: float = 1.0
+    tol_planar_mm: float = 0.5
+    tol_surface_m: float = 0.05
+    tol_facing_rad: float = 0.035
+    tol_volume_spread: float = 0.005
+    criteria: str = "fabshell"
+    seed: int = 0
+    allow_flip: bool = False
+    w_similarity: float = 1.0
+    w_approximation: float = 0.5
+    w_facing: float = 1.0
+    density_kg_m3: float = 2400.0
+    max_seconds: float = 120.0
+    extra: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def __post_init__(self):
+        for f in fields(self):
+            if f.name == "extra":
+                continue
+            value = getattr(self, f.name)
+            default, lo, hi, unit, _ = PARAMETERS[f.name]
+            if f.name == "bevel_mode":
+                try:
+                    object.__setattr__(self, "bevel_mode", BevelMode(value))
+                except ValueError:
+                    raise InputError(
+                        f"bevel_mode = {value!r} is not allowed; use one of: mold, prism, exact"
+                    ) from None
+                continue
+            if f.name == "criteria":
+                if value not in ("fabshell", "paper"):
+                    raise InputError(f"criteria = {value!r} is not allowed; use fabshell or paper")
+                continue
+            if isinstance(default, bool):
+                if not isinstance(value, bool):
+                    raise InputError(f"{f.name} = {value!r} must be true or false")
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise InputError(
+                    f"{f.name} = {value!r} must be a number ({unit or 'dimensionless'})"
+                )
+            if isinstance(default, int) and not isinstance(default, bool) and int(value) != value:
+                raise InputError(f"{f.name} = {value!r} must be an integer")
+            if not (lo <= value <= hi) or value != value:
+                raise InputError(
+                    f"{f.name} = {value!r} is out of range; allowed {lo:g} to {hi:g}"
+                    + (f" {unit}" if unit else "")
+                )
+        if self.allow_flip and self.bevel_mode is not BevelMode.PRISM:
+            raise InputError(
+                "allow_flip = true needs bevel_mode = prism: a flipped element with bevels is not "
+                "congruent to its mold"
+            )
+
+    @property
+    def tolerances(self) -> Tolerances:
+        if self.criteria == "paper":
+            return Tolerances(
+                congruence_mm=None,
+                planar_mm=None,
+                surface_m=self.tol_surface_m,
+                facing_rad=self.tol_facing_rad,
+                volume_spread=self.tol_volume_spread,
+            )
+        return Tolerances(
+            self.tol_congruence_mm,
+            self.tol_planar_mm,
+            self.tol_surface_m,
+            self.tol_facing_rad,
+            self.tol_volume_spread,
+        )
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d.pop("extra")
+        d["bevel_mode"] = self.bevel_mode.value
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict, source: str = "parameters") -> RunParameters:
+        unknown = sorted(set(d) - set(PARAMETERS))
+        if unknown:
+            raise InputError(
+                f"{source}: unknown key {unknown[0]!r}; allowed keys: {', '.join(PARAMETERS)}"
+            )
+        return cls(**d)

@@ -1,0 +1,644 @@
+"""The k_min search: the fewest sets of congruent elements that meet every tolerance
+(SPEC section 6).
+
+Strategy -- merge from the symmetry orbits, with warm starts:
+
+1. One set per orbit of the shell's proper symmetries (k = N/g) is exactly
+   congruent; with bisector bevels at every slot it meets every tolerance
+   without moving a vertex.  That is the first feasible k.
+2. Rounds of merges: every set is paired with the sets nearest to it in
+   shape (a k-d tree on edge-length and diagonal descriptors over the four
+   cyclic correspondences); a batch of disjoint pairs, nearest first, is
+   merged at once and the geometry re-optimized from the last feasible one
+   (:func:`fabshell.optimize.optimize`).  If every tolerance then holds --
+   measured on the solids by :mod:`fabshell.metrics` -- the batch is kept and
+   the next one is twice as large; if not, the merged sets where the
+   violations are (or half the batch) are split again and the rest retried.
+   A pair that fails alone is not tried again in this pass.
+3. When no pair is left, every remaining candidate pair is tried once more,
+   alone, from the final geometry; if none succeeds, k_min is established as
+   "k_min feasible; each of the P merges to k_min - 1 tried and infeasible".
+
+Every attempt is recorded (k, feasible, every metric, seconds): the
+convergence curves of the paper's Figs. 10-12.  k never rises above N/g,
+because step 1 is feasible by construction.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .clustering import Assignment
+from .elements import BevelMode
+from .geometry import face_areas
+from .mesh import QuadMesh
+from .metrics import Metrics, measure
+from .molds import MoldSet, build_molds
+from .optimize import CongruenceProblem, InternalTolerances, OptimizeOptions, optimize
+from .params import RunParameters
+from .progress import call
+from .surface import DesignSurface
+from .symmetry import Symmetry
+
+
+@dataclass(frozen=True)
+class SearchRecord:
+    """One attempt of the search."""
+
+    k: int
+    feasible: bool
+    metrics: dict
+    seconds: float
+    merges: int
+    note: str
+
+    def to_dict(self) -> dict:
+        return {
+            "k": self.k,
+            "feasible": self.feasible,
+            "metrics": self.metrics,
+            "seconds": self.seconds,
+            "merges_tried": self.merges,
+            "note": self.note,
+        }
+
+
+@dataclass(frozen=True)
+class SearchState:
+    """A partition of the orbits into sets with the geometry that makes it congruent."""
+
+    orbit_label: np.ndarray  # (n_orbits,) set of each orbit, 0..k-1
+    orbit_perm: np.ndarray  # (n_orbits, 4): slot j of the set is the rep face's vertex perm[j]
+    x: np.ndarray  # (n, 3) vertices
+    slot_bevels: np.ndarray  # (k, 4)
+
+    @property
+    def k(self) -> int:
+        return int(self.orbit_label.max()) + 1
+
+
+@dataclass(frozen=True)
+class SearchResult:
+    state: SearchState
+    assignment: Assignment
+    molds: MoldSet
+    metrics: Metrics
+    records: list
+    established: str
+    feasible: bool
+    seconds: float
+    n_orbits: int
+    rounds: int
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def k(self) -> int:
+        return self.state.k
+
+
+def internal_tolerances(params: RunParameters) -> InternalTolerances:
+    """The optimizer's targets, inside the reported tolerances (see optimize.InternalTolerances)."""
+    t = params.tolerances
+    return InternalTolerances(
+        feature_m=None if t.congruence_mm is None else 0.5 * t.congruence_mm * 1e-3,
+        planar_m=None if t.planar_mm is None else 0.8 * t.planar_mm * 1e-3,
+        surface_m=None if t.surface_m is None else 0.9 * t.surface_m,
+        facing_rad=None if t.facing_rad is None else 0.9 * t.facing_rad,
+        area_spread=None if t.volume_spread is None else 0.8 * t.volume_spread,
+    )
+
+
+class MergeSearch:
+    """Runs the search on a planarized, exactly symmetric mesh."""
+
+    def __init__(
+        self,
+        mesh: QuadMesh,
+        design: DesignSurface,
+        sym: Symmetry,
+        params: RunParameters,
+        progress=None,
+        options: OptimizeOptions | None = None,
+        candidates_per_set: int = 3,
+        mirror_symmetric: bool | None = None,
+        local: bool = False,
+    ):
+        self.mesh = mesh
+        self.design = design
+        self.sym = sym
+        self.params = params
+        self.progress = progress
+        self.tol = internal_tolerances(params)
+        self.mode = BevelMode(params.bevel_mode)
+        self.opt = options or OptimizeOptions(
+            algorithm="none",
+            lm_iterations=15,
+            lsq_rounds=6,
+            max_seconds=60.0,
+            w_similarity=params.w_similarity,
+            w_approximation=params.w_approximation,
+            w_facing=params.w_facing,
+        )
+        self.ref_area = face_areas(mesh.face_points())
+        self.candidates_per_set = candidates_per_set
+        self.local = local
+        self._param = None
+        self._targets = np.flatnonzero(~((mesh.tags == 2) & ~mesh.boundary_vertex_mask))
+        self._centroid_uv = None
+        has_mirror = bool(sym.mirror_orbit.size and sym.mirror_orbit[0] >= 0)
+        # Keep the shell mirror-symmetric: merges go in mirror pairs, and the
+        # optimizer moves vertices only in the fully symmetric subspace.
+        self.mirror = has_mirror if mirror_symmetric is None else (mirror_symmetric and has_mirror)
+        self.records: list[SearchRecord] = []
+        self.t0 = time.perf_counter()
+        e = mesh.edges
+        mid = 0.5 * (mesh.vertices[e[:, 0]] + mesh.vertices[e[:, 1]])
+        self._chord_points = len(mid)
+        del mid
+
+    # ----------------------------------------------------------- plumbing
+    def assignment(self, label, orbit_perm) -> Assignment:
+        """Face-level assignment from set labels and correspondences of the orbits."""
+        s = self.sym
+        fo = s.face_orbit
+        labels = np.unique(label, return_inverse=True)[1]
+        k = int(labels.max()) + 1
+        # rep vertex r goes to face vertex (r + face_shift) % 4 under the orbit's rotation
+        perm = (orbit_perm[fo] + s.face_shift[:, None]) % 4
+        flip = perm[:, 1] == (perm[:, 0] - 1) % 4
+        return Assignment(labels[fo], perm, k, flip if flip.any() else None)
+
+    def measure(
+        self, x: np.ndarray, a: Assignment, slot_bevels: np.ndarray, chord: bool = False
+    ) -> tuple[Metrics, MoldSet]:
+        """Metrics of a candidate result, on its solids (NumPy distances to the design
+        surface; the final figures are re-measured on the OCCT surface).  The chord
+        deviation has no tolerance and is only computed with ``chord``."""
+        mesh = self.mesh.with_vertices(x)
+        ms = build_molds(mesh, x, a, slot_bevels, self.params.thickness_m, self.mode)
+        d = np.zeros(mesh.n_vertices)
+        T = self._targets
+        d[T] = np.linalg.norm(x[T] - self.design.foot_points(x[T], T), axis=1)
+        cen = x[mesh.faces].mean(axis=1)
+        foot, uv = self.design.surface.closest_points(cen, start=self._centroid_uv)
+        self._centroid_uv = uv
+        normals = self.design.surface.normals(uv)
+        if chord:
+            e = mesh.edges
+            mid = 0.5 * (x[e[:, 0]] + x[e[:, 1]])
+            chord_d = np.r_[self.design.surface_distances(mid), np.linalg.norm(cen - foot, axis=1)]
+        else:
+            chord_d = np.full(1, np.nan)
+        m = measure(
+            mesh,
+            ms.elements.vertices,
+            a,
+            ms.molds,
+            d,
+            chord_d,
+            normals,
+            self.ref_area,
+            self.params.tolerances,
+            self.params.thickness_m,
+            outline_only=self.mode is BevelMode.EXACT,
+        )
+        return m, ms
+
+    def _problem(
+        self, a: Assignment, st: SearchState, lab: np.ndarray, merged_sets=None
+    ) -> CongruenceProblem:
+        """The optimization problem for assignment ``a`` (orbit labels ``lab``) from state ``st``.
+
+        ``merged_sets``: the sets just formed by merging; then the problem is
+        local: only the vertices of their faces and of the faces next to them
+        move, their mold features are free, every other set keeps its shape.
+        """
+        if self._param is None:
+            from .optimize import optimization_free_mask
+            from .symmetry import SymmetricParam
+
+            self._param = SymmetricParam(
+                self.sym, optimization_free_mask(self.mesh), proper_only=not self.mirror
+            )
+        # bevels of the old sets under the new labels (a merged set keeps its absorber's order)
+        fixed = np.zeros((a.k, 4))
+        fixed[lab] = st.slot_bevels[st.orbit_label]
+        kw = {"fixed_bevels": fixed}
+        if merged_sets is not None and self.local:
+            faces = np.isin(a.labels, list(merged_sets))
+            ring = np.unique(np.r_[np.flatnonzero(faces), self.mesh.face_neighbors[faces].ravel()])
+            ring = ring[ring >= 0]
+            active = np.zeros(self.mesh.n_vertices, bool)
+            active[self.mesh.faces[ring].ravel()] = True
+            free = np.zeros(a.k, bool)
+            free[list(merged_sets)] = True
+            kw.update(active_vertices=active, free_sets=free)
+        return CongruenceProblem(
+            self.mesh,
+            self.design,
+            self.sym,
+            a,
+            self.tol,
+            self.mode,
+            self.opt,
+            self.ref_area,
+            start=st.x,
+            mirror_symmetric=self.mirror,
+            param=self._param,
+            **kw,
+        )
+
+    def _record(self, k, feasible, metrics: Metrics | None, t, merges, note):
+        self.records.append(
+            SearchRecord(
+                int(k),
+                bool(feasible),
+                metrics.values() if metrics else {},
+                float(t),
+                int(merges),
+                note,
+            )
+        )
+
+    # --------------------------------------------------------- candidates
+    def _set_shapes(self, st: SearchState) -> np.ndarray:
+        """``(k, 4, 3)``: one member face per set, in slot order (all members congruent)."""
+        a = self.assignment(st.orbit_label, st.orbit_perm)
+        k = a.k
+        first = np.zeros(k, np.int64)
+        first[a.labels[::-1]] = np.arange(len(a.labels))[::-1]
+        Q = st.x[np.take_along_axis(self.mesh.faces, a.perm, axis=1)]
+        return Q[first]
+
+    def candidates(
+        self, st: SearchState, failed, neighbors: int | None = None
+    ) -> list[tuple[float, int, int, int, bool]]:
+        """Pairs ``(descriptor distance, orbit a, orbit b, order s, flip)``, nearest first.
+
+        A pair names its two sets by one orbit of each (orbits keep their
+        identity as sets merge); in ``st``, set b's slot ``(j + s) % 4`` (or
+        ``(s - j) % 4`` flipped) matches set a's slot j.
+        """
+        C = self._set_shapes(st)
+        k = len(C)
+        if k < 2:
+            return []
+        E = np.linalg.norm(np.roll(C, -1, axis=1) - C, axis=2)  # (k, 4)
+        D = np.stack(
+            [np.linalg.norm(C[:, 2] - C[:, 0], axis=1), np.linalg.norm(C[:, 3] - C[:, 1], axis=1)],
+            1,
+        )
+
+        def desc(s, flip):
+            if not flip:
+                e = np.roll(E, -s, axis=1)
+                d = np.roll(D, -s, axis=1) if s % 2 else D
+            else:  # vertex order (s - j): edges reversed
+                idx = [(s - j - 1) % 4 for j in range(4)]
+                e = E[:, idx]
+                d = D[:, [(s) % 2, (s + 1) % 2]]
+            return np.column_stack([e, d])
+
+        base = desc(0, False)
+        tree = cKDTree(base)
+        m = min((neighbors or self.candidates_per_set) + 1, k)
+        out = {}
+        flips = (False, True) if self.params.allow_flip else (False,)
+        labels_members = None
+        for flip in flips:
+            for s in range(4):
+                q = desc(s, flip)  # descriptor of every set b under order s
+                dist, idx = tree.query(q, k=m)
+                dist = np.atleast_2d(dist)
+                idx = np.atleast_2d(idx)
+                for b in range(k):
+                    for dd, a in zip(dist[b], idx[b], strict=True):
+                        if a == b:
+                            continue
+                        key = (min(a, b), max(a, b))
+                        if key not in out or dd < out[key][0]:
+                            # set b under order s matches set a
+                            out[key] = (float(dd), int(a), int(b), s, flip)
+        del labels_members
+        first = np.full(k, -1, np.int64)
+        first[st.orbit_label[::-1]] = np.arange(len(st.orbit_label))[::-1]
+        out = {
+            key: (d, int(first[a]), int(first[b]), s, fl) for key, (d, a, b, s, fl) in out.items()
+        }
+        cands, seen = [], set()
+        for c in sorted(out.values()):
+            key = self._pair_key(st, c)
+            if key in failed or key in seen:  # failed, or the mirror image of one listed
+                continue
+            seen.add(key)
+            cands.append(c)
+        return cands
+
+    def merged_state(self, st: SearchState, pairs) -> tuple[np.ndarray, np.ndarray]:
+        """Orbit labels and correspondences after merging each ``(d, a, b, s, flip)``: b into a.
+
+        a's slot j matches b's slot ``c[j]`` (``c = (j + s) % 4``, or ``(s - j) % 4``
+        flipped), so an orbit of b now has slot j at its old slot ``c[j]``.
+        """
+        lab = st.orbit_label.copy()
+        perm = st.orbit_perm.copy()
+        j = np.arange(4)
+        for _, oa, ob, s, flip in pairs:
+            a, b = lab[oa], lab[ob]
+            c = (s - j) % 4 if flip else (j + s) % 4
+            ob_all = np.flatnonzero(lab == b)
+            perm[ob_all] = perm[ob_all][:, c]
+            lab[ob_all] = a
+        lab = np.unique(lab, return_inverse=True)[1]
+        return lab, perm
+
+    # ----------------------------------------------------------- attempts
+    def attempt(self, st: SearchState, pairs, note: str, thorough: bool = False):
+        """Merge ``pairs`` and optimize from ``st``; returns (new state or None, metrics, result).
+
+        ``thorough``: a larger least-squares budget and no early give-up.
+        """
+        t = time.perf_counter()
+        lab, perm = self.merged_state(st, pairs)
+        a = self.assignment(lab, perm)
+        merged = {int(lab[c[1]]) for c in pairs}
+        prob = self._problem(a, st, lab, None if thorough else merged)
+        if thorough:
+            from dataclasses import replace
+
+            prob.opt = replace(self.opt, lm_iterations=40, lsq_rounds=10, stall_iterations=4)
+        z0 = prob.initial_z()
+        res = optimize(prob, z0)
+        try:
+            metrics, _ = self.measure(res.vertices, a, res.bevels)
+        except np.linalg.LinAlgError:  # the failed geometry has degenerate elements
+            metrics = None
+        ok = res.feasible and metrics is not None and metrics.feasible
+        if metrics is None:
+            self.records.append(
+                SearchRecord(
+                    a.k,
+                    False,
+                    {f"optimizer_worst_{k}": v for k, v in res.worst.items()},
+                    time.perf_counter() - t,
+                    len(pairs),
+                    note + " (degenerate elements)",
+                )
+            )
+        else:
+            why = (
+                ""
+                if ok
+                else " (fails: "
+                + ", ".join(
+                    metrics.failing() + [f"optimizer {k}" for k, v in res.worst.items() if v > 1.0]
+                )
+                + ")"
+            )
+            self._record(a.k, ok, metrics, time.perf_counter() - t, len(pairs), note + why)
+        if ok:
+            return SearchState(lab, perm, res.vertices, res.bevels), metrics, (prob, res, a)
+        return None, metrics, (prob, res, a)
+
+    def implicated(
+        self, st: SearchState, prob: CongruenceProblem, res, a: Assignment, pairs
+    ) -> set[int]:
+        """Indices into ``pairs`` whose merged set holds (or touches) a violation."""
+        viol = prob.scaled_violations(res.z)
+        bad_faces = np.zeros(prob.N, bool)
+        F = prob.F
+        if "congruence" in viol:
+            bad_faces[F[viol["congruence"].reshape(len(F), 6).max(axis=1) > 1]] = True
+        for key in ("planarity", "volume", "area"):
+            if key in viol:
+                bad_faces[F[viol[key] > 1]] = True
+        if "facing" in viol and len(prob.C):
+            cb = prob.C[viol["facing"] > 1]
+            bad_faces[prob.pairs[cb, 0]] = True
+            bad_faces[prob.pairs[cb, 2]] = True
+        if "surface" in viol:
+            vb = np.zeros(prob.n, bool)
+            vb[prob.T[viol["surface"] > 1]] = True
+            bad_faces |= vb[self.mesh.faces].any(axis=1)
+        bad_sets = set(np.unique(a.labels[bad_faces]).tolist())
+        # the merged set of pair i carries a's new label: map through the face labels
+        out = set()
+        for i, (_, oa, _, _, _) in enumerate(pairs):
+            f = self.sym.orbit_rep[oa]
+            if int(a.labels[f]) in bad_sets:
+                out.add(i)
+        return out
+
+    # --------------------------------------------------------------- run
+    def initial_state(self) -> SearchState:
+        n = self.sym.n_orbits
+        lab = np.arange(n)
+        perm = np.tile(np.arange(4), (n, 1))
+        a = self.assignment(lab, perm)
+        st0 = SearchState(lab, perm, self.mesh.vertices.copy(), np.zeros((n, 4)))
+        prob = self._problem(a, st0, lab)
+        z = prob.initial_z()
+        return SearchState(lab, perm, self.mesh.vertices.copy(), prob.slot_bevels(z).copy())
+
+    def run(self, max_seconds: float | None = None) -> SearchResult:
+        budget = self.params.max_seconds if max_seconds is None else max_seconds
+        t_start = time.perf_counter()
+        self.deadline = t_start + budget
+        st = self.initial_state()
+        t = time.perf_counter()
+        a0 = self.assignment(st.orbit_label, st.orbit_perm)
+        m0, _ = self.measure(st.x, a0, st.slot_bevels)
+        self._record(st.k, m0.feasible, m0, time.perf_counter() - t, 0, "symmetry orbits")
+        call(self.progress, f"k search: {st.k} symmetry orbits, feasible={m0.feasible}")
+        if not m0.feasible:  # cannot happen for an exactly symmetric mesh; try to repair
+            new, _, _ = self.attempt(st, [], "orbits optimized")
+            st = new if new is not None else st
+        # failed pairs: key -> version (accepted rounds so far) of the geometry
+        # they failed on; a pair is retried only on a newer geometry, at most
+        # ``max_tries`` times
+        self.failed: dict = {}
+        self.tries: dict = {}
+        self.version = 0
+        batch = max(2, st.k // 8)
+        rounds = 0
+        streak = 0  # failed attempts since the last success
+        out_of_time = False
+        verifying = False
+        while True:
+            if time.perf_counter() > self.deadline:
+                out_of_time = True
+                break
+            if verifying:
+                # every set with its nearest sets, alone, on this geometry: the
+                # test that establishes k_min (a success resumes the batches)
+                todo = [
+                    c
+                    for c in self.candidates(st, {}, self.verify_neighbors)
+                    if self.failed.get(self._pair_key(st, c), -1) != self.version
+                ]
+                if not todo:
+                    break
+                new, _, _ = self.attempt(st, self._with_mirror(st, todo[0]), "final pass")
+                if new is None:
+                    self._fail(st, todo[0])
+                    continue
+                st, verifying, streak, batch = new, False, 0, 2
+                self.version += 1
+                continue
+            cands = [
+                c
+                for c in self.candidates(st, self.failed)
+                if self.tries.get(self._pair_key(st, c), 0) < self.max_tries
+            ]
+            if not cands:
+                verifying = True
+                continue
+            rounds += 1
+            groups, used = [], set()
+            for c in cands:
+                group = self._with_mirror(st, c)
+                sets = [int(st.orbit_label[x]) for g in group for x in (g[1], g[2])]
+                if any(x in used for x in sets):
+                    continue
+                groups.append(group)
+                used.update(sets)
+                if len(groups) >= batch:
+                    break
+            n = sum(len(g) for g in groups)
+            call(self.progress, f"k search: k = {st.k}, round {rounds}: {n} merges")
+            st, ok, bad = self._try_groups(st, groups, f"round {rounds}")
+            if ok == 0 and bad == 0:  # nothing could be tried: do not offer these again
+                for grp in groups:
+                    self._fail(st, grp[0])
+                bad = len(groups)
+            streak = 0 if ok else streak + bad
+            batch = min(2 * batch, max(2, st.k // 2)) if bad == 0 else max(1, ok)
+            if streak >= self.max_streak:
+                verifying = True
+        final = self.candidates(st, {}, self.verify_neighbors)
+        n_cand = len(final)
+        n_final = sum(
+            1 for c in final if self.failed.get(self._pair_key(st, c), -1) == self.version
+        )
+        a = self.assignment(st.orbit_label, st.orbit_perm)
+        metrics, ms = self.measure(st.x, a, st.slot_bevels, chord=True)
+        if out_of_time:
+            est = (
+                f"time budget of {budget:.0f} s reached at k = {st.k} (feasible): k_min <= {st.k}; "
+                f"{n_final} of the {n_cand} candidate merges to k = {st.k - 1} were tried from the "
+                "final geometry, all infeasible; the rest were not tried"
+            )
+        else:
+            est = (
+                f"k_min = {st.k}, reached by merging from the {self.sym.n_orbits} symmetry orbits "
+                f"(k = N/g) in {rounds} rounds; at k = {st.k} every one of the {n_final} candidate "
+                f"merges to k = {st.k - 1} (each set with its {self.verify_neighbors} nearest sets in "
+                "shape) was tried from the final geometry and none met every tolerance"
+            )
+        return SearchResult(
+            state=st,
+            assignment=a,
+            molds=ms,
+            metrics=metrics,
+            records=list(self.records),
+            established=est,
+            feasible=metrics.feasible,
+            seconds=time.perf_counter() - t_start,
+            n_orbits=self.sym.n_orbits,
+            rounds=rounds,
+        )
+
+    max_tries = 3
+    max_streak = 12
+    verify_neighbors = 2
+
+    def _fail(self, st: SearchState, c) -> None:
+        key = self._pair_key(st, c)
+        self.failed[key] = self.version
+        self.tries[key] = self.tries.get(key, 0) + 1
+
+    def _try_groups(self, st: SearchState, groups: list, note: str):
+        """Merge ``groups`` (each a pair and its mirror image); on failure drop the groups
+        with violations, else bisect.  Returns ``(state, accepted, failed)`` counts."""
+        groups = self._resolve_groups(st, groups)
+        if not groups or time.perf_counter() > self.deadline:
+            return st, 0, 0
+        flat = [g for grp in groups for g in grp]
+        new, _, info = self.attempt(st, flat, note)
+        if new is not None:
+            self.version += 1
+            call(self.progress, f"k search: k = {new.k} feasible")
+            return new, len(groups), 0
+        if len(groups) == 1:
+            self._fail(st, groups[0][0])
+            return st, 0, 1
+        prob, res, a = info
+        bad_flat = self.implicated(st, prob, res, a, flat)
+        starts = np.cumsum([0] + [len(g) for g in groups])
+        bad = [
+            i
+            for i in range(len(groups))
+            if any(j in bad_flat for j in range(starts[i], starts[i + 1]))
+        ]
+        if 0 < len(bad) < len(groups):
+            keep = [g for i, g in enumerate(groups) if i not in bad]
+            st2, ok, nf = self._try_groups(st, keep, note + ", without the violated sets")
+            for i in bad:  # try them again once on the new geometry
+                self._fail(st, groups[i][0])
+            return st2, ok, nf + len(bad)
+        h = len(groups) // 2
+        st1, ok1, f1 = self._try_groups(st, groups[:h], note + ", first half")
+        st2, ok2, f2 = self._try_groups(st1, groups[h:], note + ", second half")
+        return st2, ok1 + ok2, f1 + f2
+
+    def _with_mirror(self, st: SearchState, c) -> list:
+        """The pair ``c`` and, keeping the shell mirror-symmetric, its mirror image."""
+        if not self.mirror:
+            return [c]
+        mo = self.sym.mirror_orbit
+        la, lb = st.orbit_label[c[1]], st.orbit_label[c[2]]
+        ma, mb = st.orbit_label[mo[c[1]]], st.orbit_label[mo[c[2]]]
+        if {ma, mb} == {la, lb}:
+            return [c]
+        return [c, self._resolve(st, (c[0], int(mo[c[1]]), int(mo[c[2]]), 0, False))]
+
+    def _resolve(self, st: SearchState, c):
+        """The pair with the best correspondence between its two sets in ``st``."""
+        from .similarity import best_alignment
+
+        C = self._set_shapes(st)
+        a, b = st.orbit_label[c[1]], st.orbit_label[c[2]]
+        _, order, _, _ = best_alignment(C[[b]], C[[a]], self.params.allow_flip)
+        o = int(order[0])
+        return (c[0], c[1], c[2], o % 4, o >= 4)
+
+    def _resolve_groups(self, st: SearchState, groups: list) -> list:
+        """Groups re-expressed for ``st``: correspondences recomputed, merged or clashing ones dropped."""
+        out, used = [], set()
+        for grp in groups:
+            sets = [(int(st.orbit_label[c[1]]), int(st.orbit_label[c[2]])) for c in grp]
+            flat = {x for pair in sets for x in pair}
+            # within a group a set may take part twice (A with B and with B's
+            # mirror image); groups must not share sets
+            if any(a == b for a, b in sets) or used & flat:
+                continue
+            out.append([self._resolve(st, c) for c in grp])
+            used |= flat
+        return out
+
+    def _pair_key(self, st: SearchState, c) -> frozenset:
+        """A pair of sets as orbit sets, the same for its mirror image (which behaves the same)."""
+        ma = frozenset(np.flatnonzero(st.orbit_label == st.orbit_label[c[1]]).tolist())
+        mb = frozenset(np.flatnonzero(st.orbit_label == st.orbit_label[c[2]]).tolist())
+        key = frozenset((ma, mb))
+        mo = self.sym.mirror_orbit
+        if self.mirror:
+            mirrored = frozenset(
+                (frozenset(mo[list(ma)].tolist()), frozenset(mo[list(mb)].tolist()))
+            )
+            key = min(key, mirrored, key=lambda kk: sorted(sorted(s) for s in kk))
+        return key

@@ -1,0 +1,345 @@
+"""The design surface and boundary curves, in NumPy/SciPy (SPEC section 4, paper eq. 10-11).
+
+* :class:`HeightSurface` -- a clamped cubic tensor-product B-spline height
+  field ``S(u, v) = (u, v, h(u, v))`` over the plan's bounding rectangle,
+  fitted by least squares to the planarized vertices, with a small
+  thin-plate penalty on the control net that keeps it tame where there are
+  no vertices (outside a disk's plan, say).  ``x = u`` and ``y = v`` are
+  themselves B-splines (control points at the Greville abscissae), so the
+  surface is exactly an OpenCascade ``Geom_BSplineSurface``
+  (:mod:`fabshell.occ` builds it and measures every reported deviation on
+  it).  A height field holds singular vertices of any valence; it needs the
+  shell to be a graph over its plan, which every dome-like shell is
+  (checked).
+* :class:`BoundaryCurve` -- a cubic B-spline curve through the vertices of
+  one boundary chain (supported or free).
+* Closest points for thousands of points at once (Gauss-Newton on the
+  parameters, vectorised): what the optimizer uses for ``F_a``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from scipy.interpolate import BSpline, NdBSpline, make_interp_spline
+
+from .errors import InputError, format_ids
+from .mesh import QuadMesh, VertexTag, signed_plan_areas
+
+DEGREE = 3
+
+
+def clamped_knots(lo: float, hi: float, spans: int, k: int = DEGREE) -> np.ndarray:
+    inner = np.linspace(lo, hi, spans + 1)
+    return np.r_[[lo] * k, inner, [hi] * k]
+
+
+def greville(t: np.ndarray, k: int = DEGREE) -> np.ndarray:
+    n = len(t) - k - 1
+    return np.array([t[i + 1 : i + k + 1].mean() for i in range(n)])
+
+
+@dataclass(frozen=True)
+class HeightSurface:
+    """``z = h(x, y)``: knots ``tx``, ``ty``, coefficients ``coef (nx, ny)``, metres."""
+
+    tx: np.ndarray
+    ty: np.ndarray
+    coef: np.ndarray
+
+    @property
+    def _spline(self) -> NdBSpline:
+        return NdBSpline((self.tx, self.ty), self.coef, DEGREE)
+
+    @property
+    def domain(self) -> tuple[float, float, float, float]:
+        return float(self.tx[0]), float(self.tx[-1]), float(self.ty[0]), float(self.ty[-1])
+
+    def height(self, xy: np.ndarray, nu=(0, 0)) -> np.ndarray:
+        x0, x1, y0, y1 = self.domain
+        q = np.column_stack([np.clip(xy[:, 0], x0, x1), np.clip(xy[:, 1], y0, y1)])
+        return self._spline(q, nu=nu)
+
+    def evaluate(self, uv: np.ndarray) -> np.ndarray:
+        """``(m, 3)`` surface points at parameters ``uv (m, 2)``."""
+        return np.column_stack([uv, self.height(uv)])
+
+    def normals(self, uv: np.ndarray) -> np.ndarray:
+        """``(m, 3)`` unit upward normals."""
+        hx = self.height(uv, (1, 0))
+        hy = self.height(uv, (0, 1))
+        n = np.column_stack([-hx, -hy, np.ones_like(hx)])
+        return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+    def closest_points(
+        self, P: np.ndarray, iterations: int = 8, start: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Closest surface points to ``P (m, 3)``: ``(foot points (m, 3), uv (m, 2))``.
+
+        Gauss-Newton on ``|S(u, v) - p|^2`` from ``(u, v) = (x, y)`` (or ``start``),
+        clamped to the domain; converges to round-off in a few steps on
+        shell-like surfaces.
+        """
+        x0, x1, y0, y1 = self.domain
+        src = P[:, :2] if start is None else start
+        uv = np.column_stack([np.clip(src[:, 0], x0, x1), np.clip(src[:, 1], y0, y1)])
+        spl = self._spline
+        for _ in range(iterations):
+            h = spl(uv)
+            hx = spl(uv, nu=(1, 0))
+            hy = spl(uv, nu=(0, 1))
+            r0, r1, r2 = uv[:, 0] - P[:, 0], uv[:, 1] - P[:, 1], h - P[:, 2]
+            # J = [[1, 0], [0, 1], [hx, hy]];  (J^T J) d = -J^T r
+            a, b, c = 1 + hx * hx, hx * hy, 1 + hy * hy
+            g0, g1 = r0 + hx * r2, r1 + hy * r2
+            det = a * c - b * b
+            d0 = -(c * g0 - b * g1) / det
+            d1 = -(a * g1 - b * g0) / det
+            uv = np.column_stack([np.clip(uv[:, 0] + d0, x0, x1), np.clip(uv[:, 1] + d1, y0, y1)])
+            if max(np.max(np.abs(d0)), np.max(np.abs(d1))) < 1e-9 * (x1 - x0):
+                break
+        return self.evaluate(uv), uv
+
+
+@dataclass(frozen=True)
+class BoundaryCurve:
+    """A cubic (or lower) B-spline curve through the vertices of one boundary chain.
+
+    ``vertex_ids``: the chain (closed chains repeat the first id at the end);
+    ``spline``: chord-length parametrised, 3D.
+    """
+
+    vertex_ids: np.ndarray
+    supported: bool
+    closed: bool
+    spline: BSpline
+
+    @property
+    def t_range(self) -> tuple[float, float]:
+        t = self.spline.t
+        k = self.spline.k
+        return float(t[k]), float(t[-k - 1])
+
+    @cached_property
+    def _d1(self) -> BSpline:
+        return self.spline.derivative(1)
+
+    @cached_property
+    def _d2(self) -> BSpline | None:
+        return self.spline.derivative(2) if self.spline.k >= 2 else None
+
+    def closest_points(
+        self, P: np.ndarray, samples: int = 0, start: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Closest curve points to ``P (m, 3)``: ``(foot points, parameters)``.
+
+        A dense sampling (or ``start`` parameters, e.g. the last answer) gives
+        the start; Newton on ``|C(t) - p|^2`` refines it.
+        """
+        lo, hi = self.t_range
+        if start is None:
+            n = samples or max(64, 16 * len(self.vertex_ids))
+            ts = np.linspace(lo, hi, n)
+            C = self.spline(ts)
+            d2 = ((P[:, None, :] - C[None, :, :]) ** 2).sum(axis=2)
+            t = ts[np.argmin(d2, axis=1)]
+        else:
+            t = np.asarray(start, float).copy()
+        d1, d2s = self._d1, self._d2
+        for _ in range(20):
+            c, dc = self.spline(t), d1(t)
+            r = c - P
+            g = np.einsum("ij,ij->i", r, dc)
+            h = np.einsum("ij,ij->i", dc, dc)
+            if d2s is not None:
+                h = h + np.einsum("ij,ij->i", r, d2s(t))
+            h = np.where(h > 1e-12, h, np.einsum("ij,ij->i", dc, dc))
+            step = -g / h
+            if self.closed:
+                t = lo + np.mod(t + step - lo, hi - lo)
+            else:
+                t = np.clip(t + step, lo, hi)
+            if np.max(np.abs(step)) < 1e-13 * (hi - lo):
+                break
+        return self.spline(t), t
+
+
+def fit_boundary_curve(
+    points: np.ndarray, vertex_ids: np.ndarray, supported: bool, closed: bool
+) -> BoundaryCurve:
+    """Interpolate a chain's points with a chord-length cubic (degree <= n - 1) B-spline."""
+    P = points[vertex_ids]
+    seg = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    t = np.r_[0.0, np.cumsum(seg)]
+    if closed:
+        spl = (
+            make_interp_spline(t, P, k=3, bc_type="periodic")
+            if len(P) >= 5
+            else make_interp_spline(t, P, k=1)
+        )
+    else:
+        k = int(min(3, len(P) - 1))
+        spl = make_interp_spline(t, P, k=k)
+    return BoundaryCurve(np.asarray(vertex_ids), supported, closed, spl)
+
+
+def fit_height_surface(
+    points: np.ndarray, spacing_m: float, smoothing: float = 1e-6, margin_rel: float = 0.01
+) -> HeightSurface:
+    """Least-squares height-field B-spline through ``points (m, 3)``.
+
+    Knot spans about ``spacing_m`` apart over the bounding rectangle of the
+    points (plus ``margin_rel`` of its size); ``smoothing`` weighs a
+    thin-plate penalty (second differences of the control net), relative to
+    the data term.
+    """
+    lo = points[:, :2].min(axis=0)
+    hi = points[:, :2].max(axis=0)
+    pad = margin_rel * float(np.max(hi - lo))
+    lo, hi = lo - pad, hi + pad
+    spans = np.clip(np.ceil((hi - lo) / spacing_m).astype(int), 2, 200)
+    tx = clamped_knots(lo[0], hi[0], int(spans[0]))
+    ty = clamped_knots(lo[1], hi[1], int(spans[1]))
+    nx, ny = len(tx) - DEGREE - 1, len(ty) - DEGREE - 1
+    A = _tensor_design(points[:, 0], points[:, 1], tx, ty)
+    D = _thin_plate(nx, ny, tx, ty)
+    lam = smoothing * len(points) / max(D.shape[0], 1)
+    M = (A.T @ A + lam * (D.T @ D)).tocsc()
+    rhs = A.T @ points[:, 2]
+    coef = spla.spsolve(M, rhs).reshape(nx, ny)
+    return HeightSurface(tx, ty, coef)
+
+
+def _tensor_design(x: np.ndarray, y: np.ndarray, tx: np.ndarray, ty: np.ndarray) -> sp.csr_matrix:
+    """Design matrix of the tensor-product basis: ``A[i, a * ny + b] = B_a(x_i) B_b(y_i)``."""
+    k1 = DEGREE + 1
+    Bx = BSpline.design_matrix(x, tx, DEGREE).tocsr()
+    By = BSpline.design_matrix(y, ty, DEGREE).tocsr()
+    ny = By.shape[1]
+    m = len(x)
+    # each row of a clamped cubic design matrix holds exactly 4 entries
+    ix, vx = Bx.indices.reshape(m, k1), Bx.data.reshape(m, k1)
+    iy, vy = By.indices.reshape(m, k1), By.data.reshape(m, k1)
+    cols = (ix[:, :, None] * ny + iy[:, None, :]).reshape(m, -1)
+    vals = (vx[:, :, None] * vy[:, None, :]).reshape(m, -1)
+    rows = np.repeat(np.arange(m), k1 * k1)
+    return sp.csr_matrix((vals.ravel(), (rows, cols.ravel())), shape=(m, Bx.shape[1] * ny))
+
+
+def _thin_plate(nx: int, ny: int, tx, ty) -> sp.csr_matrix:
+    """Second differences of the control net in u, v and mixed (scaled by the spacing)."""
+    hx = (tx[-1] - tx[0]) / max(nx - 1, 1)
+    hy = (ty[-1] - ty[0]) / max(ny - 1, 1)
+    Ix, Iy = sp.identity(nx), sp.identity(ny)
+    D2x = sp.diags([1.0, -2.0, 1.0], [0, 1, 2], shape=(nx - 2, nx)) / hx**2
+    D2y = sp.diags([1.0, -2.0, 1.0], [0, 1, 2], shape=(ny - 2, ny)) / hy**2
+    D1x = sp.diags([-1.0, 1.0], [0, 1], shape=(nx - 1, nx)) / hx
+    D1y = sp.diags([-1.0, 1.0], [0, 1], shape=(ny - 1, ny)) / hy
+    scale = hx * hy
+    return (
+        sp.vstack([sp.kron(D2x, Iy), sp.kron(Ix, D2y), np.sqrt(2) * sp.kron(D1x, D1y)]).tocsr()
+        * scale
+    )
+
+
+@dataclass(frozen=True)
+class DesignSurface:
+    """The design surface, the boundary curves, and which target each vertex has.
+
+    ``vertex_curve (n,)``: index into ``curves`` for boundary and support
+    vertices (their ``F_a`` target), ``-1`` for interior vertices (target:
+    the surface).  ``fit_max_deviation_m``: largest distance from the
+    vertices it was fitted to (NumPy; OCCT's measure is reported by
+    :mod:`fabshell.occ`).
+    """
+
+    surface: HeightSurface
+    curves: tuple[BoundaryCurve, ...]
+    vertex_curve: np.ndarray
+    fit_max_deviation_m: float
+    curve_fit_max_deviation_m: float
+    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def foot_points(self, x: np.ndarray, ids: np.ndarray | None = None) -> np.ndarray:
+        """Each vertex's closest point on its target (surface or curve).
+
+        ``x``: all vertices ``(n, 3)``, or with ``ids`` the positions of those
+        vertices only.  The last parameters found for the same vertices are
+        kept and used as the next start, since the optimizer asks again and
+        again for nearby positions.
+        """
+        vc = self.vertex_curve if ids is None else self.vertex_curve[ids]
+        key = None if ids is None else hash(np.asarray(ids).tobytes())
+        foot = np.empty_like(x)
+        inner = vc < 0
+        if key not in self._cache and len(self._cache) >= 64:
+            self._cache.pop(next(iter(self._cache)))
+        cache = self._cache.setdefault(key, {})
+        if inner.any():
+            start = cache.get("uv")
+            start = start if start is not None and len(start) == int(inner.sum()) else None
+            foot[inner], uv = self.surface.closest_points(x[inner], start=start)
+            cache["uv"] = uv
+        for ci in np.unique(vc[vc >= 0]):
+            sel = vc == ci
+            start = cache.get(int(ci))
+            start = start if start is not None and len(start) == int(sel.sum()) else None
+            foot[sel], t = self.curves[ci].closest_points(x[sel], start=start)
+            cache[int(ci)] = t
+        return foot
+
+    def distances(self, x: np.ndarray) -> np.ndarray:
+        """``(n,)``: distance of every vertex to its target (the d_s and d_b of F_a)."""
+        return np.linalg.norm(x - self.foot_points(x), axis=1)
+
+    def surface_distances(self, P: np.ndarray) -> np.ndarray:
+        """Distance of any points ``(m, 3)`` to the surface."""
+        foot, _ = self.surface.closest_points(P)
+        return np.linalg.norm(P - foot, axis=1)
+
+
+def build_design_surface(
+    mesh: QuadMesh, spacing_factor: float = 0.5, smoothing: float = 1e-3
+) -> DesignSurface:
+    """Fit the design surface and boundary curves to a planar-quad mesh.
+
+    Knot spacing = ``spacing_factor`` x the mean edge length in plan.  Each
+    boundary vertex is assigned the curve of the chain it lies inside; a
+    vertex where chains meet (the end of a support arc) takes the supported
+    chain's curve.
+    """
+    areas = signed_plan_areas(mesh)
+    bad = np.flatnonzero(areas <= 0)
+    if bad.size:
+        raise InputError(
+            f"the shell is not a height field over its plan: faces {format_ids(bad)} fold over "
+            "(face the other way seen from above); fabshell's design surface needs z = h(x, y)"
+        )
+    v = mesh.vertices
+    e = mesh.edges
+    l_plan = float(np.linalg.norm(v[e[:, 0], :2] - v[e[:, 1], :2], axis=1).mean())
+    surf = fit_height_surface(v, spacing_factor * l_plan, smoothing)
+    foot, _ = surf.closest_points(v)
+    fit_dev = float(np.max(np.linalg.norm(v - foot, axis=1)))
+    curves = []
+    vc = np.full(mesh.n_vertices, -1, np.int64)
+    for chain in mesh.boundary_chains:
+        ci = len(curves)
+        curves.append(fit_boundary_curve(v, chain.vertex_ids, chain.supported, chain.closed))
+        ids = chain.vertex_ids if chain.closed else chain.vertex_ids[1:-1]
+        vc[ids] = ci
+    for ci, chain in enumerate(mesh.boundary_chains):
+        if chain.closed:
+            continue
+        for end in (chain.vertex_ids[0], chain.vertex_ids[-1]):
+            if vc[end] < 0 or chain.supported:
+                vc[end] = ci
+    # interior supports (point supports) have no curve: they stay put (see optimize)
+    vc[(mesh.tags == VertexTag.SUPPORT) & ~mesh.boundary_vertex_mask] = -1
+    ds = DesignSurface(surf, tuple(curves), vc, fit_dev, 0.0)
+    cdev = float(np.max(ds.distances(v)[vc >= 0])) if np.any(vc >= 0) else 0.0
+    return DesignSurface(surf, tuple(curves), vc, fit_dev, cdev)

@@ -1,0 +1,140 @@
+"""Elements and metrics on hand-built cases with known answers."""
+
+import numpy as np
+import pytest
+from conftest import random_rotation
+
+from fabshell.clustering import Assignment
+from fabshell.elements import build_elements, fold_angles
+from fabshell.geometry import best_fit_planes
+from fabshell.mesh import QuadMesh
+from fabshell.metrics import contact_angles, contacts, face_planarity_of_solids, mold_fit, volumes
+from fabshell.molds import build_molds
+from fabshell.params import Tolerances
+
+
+def square(a=1.0):
+    return np.array([[0, 0, 0], [a, 0, 0], [a, a, 0], [0, a, 0]], float)
+
+
+def test_prism_volume_and_top():
+    E = build_elements(square(2.0)[None], 0.1, np.zeros((1, 4)))
+    assert np.allclose(E.top[0], square(2.0) + [0, 0, 0.1])
+    assert np.isclose(volumes(E.vertices)[0], 4.0 * 0.1, rtol=1e-12)
+
+
+def test_bevelled_volume_is_a_frustum():
+    """Bevel b on all four sides of a square a x a: the top is (a + 2 tau tan b)^2."""
+    a, tau, b = 2.0, 0.1, 0.2
+    E = build_elements(square(a)[None], tau, np.full((1, 4), b))
+    top_side = a + 2 * tau * np.tan(b)
+    assert np.allclose(np.linalg.norm(E.top[0, 1] - E.top[0, 0]), top_side)
+    A1, A2 = a * a, top_side**2
+    frustum = tau / 3 * (A1 + A2 + np.sqrt(A1 * A2))
+    assert np.isclose(volumes(E.vertices)[0], frustum, rtol=1e-12)
+    assert face_planarity_of_solids(E.vertices)[0] < 1e-14
+
+
+def roof(phi):
+    """Two unit squares meeting at the edge x = 0 with fold angle phi (convex ridge)."""
+    h = np.tan(phi / 2)
+    v = np.array([[-1, 0, -h], [0, 0, 0], [0, 1, 0], [-1, 1, -h], [1, 0, -h], [1, 1, -h]], float)
+    f = np.array([[0, 1, 2, 3], [1, 4, 5, 2]])
+    return QuadMesh(v, f)
+
+
+@pytest.mark.parametrize("phi", [0.05, 0.2, 0.6])
+def test_known_fold_gives_known_facing(phi):
+    m = roof(phi)
+    P = m.face_points()
+    _, normals = best_fit_planes(P)
+    fa = fold_angles(m, normals)
+    assert np.isclose(fa[0, 1], phi) and np.isclose(fa[1, 3], phi)
+    pairs = contacts(m)
+    prism = build_elements(P, 0.1, np.zeros((2, 4)))
+    ang = contact_angles(prism.vertices, pairs)
+    assert np.isclose(ang[0] / 2, phi / 2)  # facing deviation of prisms = half the fold
+    bev = np.zeros((2, 4))
+    bev[0, 1] = bev[1, 3] = phi / 2  # bisector bevels close the joint
+    flush = build_elements(P, 0.1, bev)
+    assert contact_angles(flush.vertices, pairs)[0] < 1e-12
+    # joint gap of the prisms: tau tan(angle)
+    assert np.isclose(0.1 * np.tan(ang[0]), 0.1 * np.tan(phi))
+
+
+def test_two_congruent_elements_have_zero_congruence_error(rng):
+    base = square(1.5)
+    base[2] += [0.2, 0.1, 0]
+    other = np.roll(base @ random_rotation(rng).T + rng.normal(size=3), 1, axis=0)
+    v = np.vstack([base, other])
+    mesh = QuadMesh(v, np.array([[0, 1, 2, 3], [4, 5, 6, 7]]), validate=False)
+    a = Assignment.from_shifts(np.array([0, 0]), np.array([0, 1]), 1)
+    ms = build_molds(mesh, v, a, np.zeros((1, 4)), 0.1, "prism")
+    _, _, err = mold_fit(a.to_mold_order(ms.elements.vertices), a.labels, ms.molds)
+    assert err.max() < 1e-12
+    # the mold transform maps the mold onto each element (in mold vertex order)
+    target = a.to_mold_order(ms.elements.vertices)
+    M = ms.molds[a.labels]
+    placed = np.einsum("nij,npj->npi", ms.transforms[:, :3, :3], M) + ms.transforms[:, None, :3, 3]
+    assert np.abs(placed - target).max() < 1e-12
+    # the mold's frame: bottom on XY, centroid at the origin
+    assert np.allclose(ms.molds[0, :4, 2], 0.0) and np.allclose(ms.molds[0, 4:, 2], 0.1)
+
+
+def test_non_congruent_elements_are_measured(rng):
+    base = square(1.0)
+    other = square(1.0) * [1.002, 1.0, 1.0] + [3, 0, 0]  # 2 mm longer in x
+    v = np.vstack([base, other])
+    mesh = QuadMesh(v, np.array([[0, 1, 2, 3], [4, 5, 6, 7]]), validate=False)
+    a = Assignment.from_shifts(np.array([0, 0]), np.array([0, 0]), 1)
+    ms = build_molds(mesh, v, a, np.zeros((1, 4)), 0.1, "prism")
+    _, _, err = mold_fit(a.to_mold_order(ms.elements.vertices), a.labels, ms.molds)
+    # against the mean mold, each is about half of 2 mm off at its long-edge corners
+    assert 0.4e-3 < err.max() < 1.1e-3
+
+
+def test_degenerate_faces_are_infeasible():
+    from fabshell.metrics import measure
+
+    m = roof(0.2)
+    a = Assignment.from_shifts(np.array([0, 1]), np.array([0, 0]), 2)
+    ms = build_molds(m, m.vertices, a, np.zeros((2, 4)), 0.1, "prism")
+    ok = measure(
+        m,
+        ms.elements.vertices,
+        a,
+        ms.molds,
+        np.zeros(6),
+        np.zeros(1),
+        np.tile([0, 0, 1.0], (2, 1)),
+        np.full(2, 1.0),
+        Tolerances(),
+        0.1,
+    )
+    assert not ok.degenerate
+    shrunk = measure(
+        m,
+        ms.elements.vertices,
+        a,
+        ms.molds,
+        np.zeros(6),
+        np.zeros(1),
+        np.tile([0, 0, 1.0], (2, 1)),
+        np.full(2, 2.5),
+        Tolerances(),
+        0.1,
+    )
+    assert shrunk.degenerate and not shrunk.feasible and "degenerate faces" in shrunk.failing()
+    flipped = measure(
+        m,
+        ms.elements.vertices,
+        a,
+        ms.molds,
+        np.zeros(6),
+        np.zeros(1),
+        np.tile([0, 0, -1.0], (2, 1)),
+        np.full(2, 1.0),
+        Tolerances(),
+        0.1,
+    )
+    assert flipped.degenerate

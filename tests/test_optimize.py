@@ -1,0 +1,135 @@
+"""Analytic gradients against finite differences, and one optimization checked independently."""
+
+import functools
+
+import numpy as np
+import pytest
+from conftest import formfound
+
+from fabshell.clustering import Assignment, cluster
+from fabshell.elements import BevelMode
+from fabshell.geometry import face_areas
+from fabshell.optimize import (
+    CongruenceProblem,
+    InternalTolerances,
+    OptimizeOptions,
+    minimax_bevels,
+    optimize,
+)
+from fabshell.surface import build_design_surface
+from fabshell.symmetry import detect_symmetry, symmetrize
+
+TOL = InternalTolerances(
+    feature_m=0.5e-3, planar_m=0.4e-3, surface_m=0.045, facing_rad=0.03, area_spread=0.004
+)
+
+
+@functools.cache
+def shell(name):
+    m = formfound(name).planar.mesh
+    sym = detect_symmetry(m)
+    m = symmetrize(m, sym)
+    return m, sym, build_design_surface(m)
+
+
+def problem(name, k, mode="mold", mirror=False):
+    m, sym, ds = shell(name)
+    cl = cluster(m.face_points()[sym.orbit_rep], k, weights=sym.orbit_sizes)
+    o = sym.face_orbit
+    a = Assignment.from_shifts(cl.labels[o], (cl.order[o] + sym.face_shift) % 4, cl.k)
+    return CongruenceProblem(
+        m,
+        ds,
+        sym,
+        a,
+        TOL,
+        BevelMode(mode),
+        OptimizeOptions(),
+        face_areas(m.face_points()),
+        mirror_symmetric=mirror,
+    )
+
+
+def fd_directional(f, z, dirs, eps=1e-7):
+    """Central differences of ``f`` along each row of ``dirs``."""
+    return np.array([(f(z + eps * d) - f(z - eps * d)) / (2 * eps) for d in dirs])
+
+
+def directions(rng, n, count=24):
+    """Some coordinate directions (of every kind of variable) and some random ones."""
+    coords = np.eye(n)[np.unique(np.r_[0, n - 1, rng.integers(0, n, count // 2)])]
+    return np.vstack([coords, rng.normal(size=(count // 2, n))])
+
+
+@pytest.mark.parametrize("mode, mirror", [("mold", False), ("prism", True), ("exact", False)])
+def test_gradients_match_finite_differences(rng, mode, mirror):
+    p = problem("c2-48", 9, mode, mirror)
+    z = p.initial_z() + rng.normal(scale=0.01, size=p.nz)
+    D = directions(rng, p.nz)
+    g = np.zeros(p.nz)
+    p.objective(z, g)
+    fd = fd_directional(lambda zz: p.objective(zz), z, D)
+    assert np.abs(fd - D @ g).max() <= 1e-6 * np.abs(D @ g).max()
+    names = p.constraint_names()
+    G = np.zeros((len(names), p.nz))
+    p.constraints(np.zeros(len(names)), z, G)
+    FD = fd_directional(
+        lambda zz: p.constraints(np.zeros(len(names)), zz).copy(), z, D
+    )  # (dirs, cons)
+    for i, name in enumerate(names):
+        ref = D @ G[i]
+        assert np.abs(FD[:, i] - ref).max() <= 1e-6 * max(np.abs(ref).max(), 1e-12), name
+    J = p.jacobian(z)
+    JF = fd_directional(p.residuals, z, D)  # (dirs, residuals)
+    ref = (J @ D.T).T
+    assert np.abs(JF - ref).max() <= 1e-6 * np.abs(ref).max()
+
+
+def test_local_problem_gradients(rng):
+    p0 = problem("c2-48", 9)
+    m, sym, ds = shell("c2-48")
+    act = np.zeros(m.n_vertices, bool)
+    act[m.faces[p0.labels == 0].ravel()] = True
+    free = np.zeros(p0.k, bool)
+    free[0] = True
+    p = CongruenceProblem(
+        m,
+        ds,
+        sym,
+        p0.assignment,
+        TOL,
+        BevelMode.MOLD,
+        OptimizeOptions(),
+        p0.ref_area,
+        active_vertices=act,
+        free_sets=free,
+    )
+    assert p.ny < p0.ny and p.nL == 6
+    z = p.initial_z() + rng.normal(scale=0.01, size=p.nz)
+    D = directions(rng, p.nz)
+    ref = (p.jacobian(z) @ D.T).T
+    assert np.abs(fd_directional(p.residuals, z, D) - ref).max() <= 1e-6 * np.abs(ref).max()
+
+
+def test_one_merge_is_optimized_to_feasibility():
+    p = problem("c2-48", 11)  # one merge below the 12 orbits
+    start = p.initial_z()
+    assert not p.feasible(start)
+    res = optimize(p)
+    assert res.feasible
+    assert all(v <= 1.0 for v in res.worst.values())
+    # the minimax bevels never do worse than the optimizer's own
+    b, dev = minimax_bevels(p, res.vertices)
+    assert dev <= 0.035
+
+
+def test_nlopt_phase_keeps_feasibility():
+    from dataclasses import replace
+
+    p = problem("c2-48", 11)
+    res = optimize(p)
+    p.opt = replace(
+        p.opt, algorithm="LD_MMA", polish=True, max_evaluations=40, lm_iterations=1, lsq_rounds=1
+    )
+    res2 = optimize(p, res.z)
+    assert res2.feasible and res2.objective <= res.objective + 1e-9
