@@ -115,8 +115,26 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _common(p)
 
+    p = sub.add_parser(
+        "export", help="write the B-rep files of a package from its manifest (re-export)"
+    )
+    p.add_argument("manifest", metavar="MANIFEST", help="manifest.json (or its folder)")
+    p.add_argument("--out", metavar="DIR", help="package folder (default: the manifest's folder)")
+    p.add_argument("--force", action="store_true", help="replace an existing package")
+    _common(p)
+
+    p = sub.add_parser(
+        "inspect",
+        help="read a package back with OCCT, re-measure it and compare with its manifest",
+    )
+    p.add_argument("folder", metavar="DIR", help="package folder")
+    p.add_argument("--no-iges", action="store_true", help="skip reading assembly.igs back")
+    _common(p)
+
     p = sub.add_parser("bench", help="benchmarks; results go to docs/benchmarks.md")
-    p.add_argument("what", choices=["formfind"], help="which benchmark")
+    p.add_argument("what", choices=["formfind", "run"], help="which benchmark")
+    p.add_argument("--variants", nargs="*", help="run: default cong3 cong10 paper (default: all)")
+    p.add_argument("--max-seconds", type=float, help="run: time budget of each search")
     p.add_argument(
         "--cases", nargs="*", help="cases to run (default: all, plus c2 at levels 4 and 5)"
     )
@@ -235,13 +253,69 @@ def cmd_run(args) -> int:
     return 0
 
 
-def cmd_bench(args) -> int:
-    from .bench import bench_formfind
+def cmd_export(args) -> int:
+    import shutil
 
+    from .export import write_brep
+    from .manifest import load_manifest
+    from .outdir import check_writable, staged_directory
+    from .outputs import write_json
+    from .progress import Progress
+
+    src = Path(args.manifest)
+    src_dir = src if src.is_dir() else src.parent
+    manifest = load_manifest(src)
+    out = Path(args.out) if args.out else src_dir
+    force = args.force or out.resolve() == src_dir.resolve()
+    if out.resolve() != src_dir.resolve():
+        check_writable(out, args.force)
+    progress = Progress(enabled=False if args.quiet else None)
+    with staged_directory(out, force) as tmp:
+        for sub_name in ("mesh", "report"):
+            if (src_dir / sub_name).is_dir():
+                shutil.copytree(src_dir / sub_name, tmp / sub_name)
+        if (src_dir / "fabshell.log").is_file():
+            shutil.copy2(src_dir / "fabshell.log", tmp / "fabshell.log")
+        manifest["files"] = write_brep(tmp, manifest, progress=progress)
+        write_json(tmp / "manifest.json", manifest)
+    progress.done("exported")
+    print(f"{len(manifest['elements'])} solids, {len(manifest['clusters'])} molds -> {out}")
+    return 0
+
+
+def cmd_inspect(args) -> int:
+    from .errors import InspectionError
+    from .inspect import inspect_package
+    from .progress import Progress
+
+    progress = Progress(enabled=False if args.quiet else None)
+    ins = inspect_package(args.folder, iges=not args.no_iges, progress=progress)
+    progress.done("inspected")
+    print(ins.table())
+    if not ins.passed:
+        bad = [c.name for c in ins.checks if not c.passed]
+        raise InspectionError(f"{args.folder}: {len(bad)} check(s) failed: {'; '.join(bad)}")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from .bench import bench_formfind, bench_run
+
+    if args.what == "run":
+        return bench_run(
+            args.cases, args.variants, args.md, quiet=args.quiet, max_seconds=args.max_seconds
+        )
     return bench_formfind(args.cases, args.md, quiet=args.quiet)
 
 
-COMMANDS = {"cases": cmd_cases, "formfind": cmd_formfind, "run": cmd_run, "bench": cmd_bench}
+COMMANDS = {
+    "cases": cmd_cases,
+    "formfind": cmd_formfind,
+    "run": cmd_run,
+    "export": cmd_export,
+    "inspect": cmd_inspect,
+    "bench": cmd_bench,
+}
 
 
 def main(argv: list[str] | None = None) -> int:

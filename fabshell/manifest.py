@@ -138,6 +138,11 @@ def build_manifest(r) -> dict:
                 for c in ds.curves
             ],
         },
+        "optimized_mesh": {
+            "vertices": mesh.vertices.tolist(),
+            "faces": mesh.faces.tolist(),
+            "tags": mesh.tags.tolist(),
+        },
         "search": search,
         "polish": r.polish,
         "clusters": clusters,

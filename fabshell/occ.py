@@ -23,6 +23,18 @@ from OCP.gp import gp_Pnt
 from .surface import DEGREE, BoundaryCurve, DesignSurface, HeightSurface, greville
 
 
+def quiet_occt() -> None:
+    """Silence OCCT's own messages on stdout (the IGES reader reports its entity count)."""
+    from OCP.Message import Message
+
+    messenger = Message.DefaultMessenger_s()
+    for printer in list(messenger.Printers()):
+        messenger.RemovePrinter(printer)
+
+
+quiet_occt()
+
+
 def _knots_mults(flat: np.ndarray) -> tuple[Array1_double, Array1_int]:
     u, m = np.unique(np.asarray(flat, float), return_counts=True)
     K = Array1_double(1, len(u))

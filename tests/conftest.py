@@ -33,3 +33,15 @@ def random_rotation(rng) -> np.ndarray:
             [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
         ]
     )
+
+
+@pytest.fixture(scope="session")
+def c2_48_package(tmp_path_factory):
+    """A full package of c2-48 written by `fabshell run` (with its B-rep files), once per session."""
+    import json
+
+    from fabshell.cli import main
+
+    out = tmp_path_factory.mktemp("pkg") / "c2-48"
+    code = main(["run", "c2-48", "--out", str(out), "--quiet"])
+    return code, out, json.loads((out / "manifest.json").read_text())

@@ -1,6 +1,5 @@
 """`fabshell run` end to end on c2-48, every reported metric recomputed from the manifest alone."""
 
-import functools
 import json
 
 import numpy as np
@@ -12,18 +11,9 @@ from fabshell.cli import main
 from fabshell.objio import read_obj
 
 
-@functools.cache
-def package(tmp_root: str):
-    from pathlib import Path
-
-    out = Path(tmp_root) / "c2-48"
-    code = main(["run", "c2-48", "--out", str(out), "--quiet", "--no-brep"])
-    return code, out, json.loads((out / "manifest.json").read_text())
-
-
 @pytest.fixture(scope="module")
-def pkg(tmp_path_factory):
-    return package(str(tmp_path_factory.mktemp("run")))
+def pkg(c2_48_package):
+    return c2_48_package
 
 
 def kabsch_err(A, B):

@@ -1,0 +1,280 @@
+"""The fabrication package on disk: solids, STEP/IGES, molds, BOM, atomic writing, inspect,
+FreeCAD and gmsh reading what we wrote."""
+
+import csv
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from fabshell.cli import main
+from fabshell.errors import BRepError
+from fabshell.metrics import volumes
+
+
+def box(a=2.0, b=1.0, t=0.1):
+    return np.array(
+        [[0, 0, 0], [a, 0, 0], [a, b, 0], [0, b, 0], [0, 0, t], [a, 0, t], [a, b, t], [0, b, t]],
+        float,
+    )
+
+
+def test_solid_from_8_vertices_is_valid_and_exact():
+    from OCP.BRepCheck import BRepCheck_Analyzer
+
+    from fabshell.export import make_solid, solid_volume
+
+    V = box()
+    V[4:, 0] += [-0.01, 0.01, 0.01, -0.01]  # bevelled ends, still planar faces
+    s = make_solid(V, "E0001")
+    assert BRepCheck_Analyzer(s).IsValid()
+    assert abs(solid_volume(s) - volumes(V[None])[0]) <= 1e-12
+    bad = box()
+    bad[6, 2] += 1e-4  # top face 0.1 mm out of plane
+    with pytest.raises(BRepError, match="element E0042: face 1 is not planar") as exc:
+        make_solid(bad, "E0042")
+    assert exc.value.element_id == "E0042"
+
+
+def test_package_files(c2_48_package):
+    code, out, m = c2_48_package
+    assert code == 0
+    for name in (
+        "manifest.json",
+        "assembly.step",
+        "assembly.igs",
+        "surface.step",
+        "surface.igs",
+        "bom.csv",
+        "mesh/optimized.obj",
+        "mesh/relaxed.obj",
+        "mesh/planar.obj",
+        "fabshell.log",
+    ):
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    for c in m["clusters"]:
+        assert (out / c["mold_file"]).is_file() and (out / c["mold_file_iges"]).is_file()
+    assert not [p for p in out.parent.iterdir() if p.name.startswith(".")]  # no staging folder left
+    # STEP declares millimetres
+    head = (out / "assembly.step").read_text(errors="replace")[:20000]
+    assert "SI_UNIT(.MILLI.,.METRE.)" in head.replace(" ", "")
+
+
+def test_assembly_step_reads_back_named_coloured_grouped(c2_48_package):
+    from build123d import import_step
+
+    _, out, m = c2_48_package
+    comp = import_step(str(out / "assembly.step"))
+    groups = {g.label: g for g in comp.children}
+    assert set(groups) == {c["id"] for c in m["clusters"]}
+    colours = {}
+    for c in m["clusters"]:
+        g = groups[c["id"]]
+        labels = sorted(s.label for s in g.children)
+        assert labels == sorted(c["members"])
+        cols = {tuple(round(x, 3) for x in tuple(s.color)) for s in g.children}
+        assert len(cols) == 1
+        colours[c["id"]] = cols.pop()
+    assert len(set(colours.values())) == len(colours)  # a colour per cluster
+    # true size: the volume in mm^3 is 1e9 x the manifest's m^3
+    els = {e["id"]: e for e in m["elements"]}
+    for s in [s for g in comp.children for s in g.children][:10]:
+        e = els[s.label]
+        ref = volumes(np.vstack([e["bottom"], e["top"]])[None])[0]
+        assert s.volume == pytest.approx(ref * 1e9, rel=1e-9)
+
+
+def test_molds_in_their_frame_and_placed_by_the_manifest(c2_48_package):
+    from build123d import import_step
+
+    _, out, m = c2_48_package
+    els = {e["id"]: e for e in m["elements"]}
+    for c in m["clusters"]:
+        mold = import_step(str(out / c["mold_file"]))
+        (solid,) = mold.solids()
+        P = np.array([tuple(v) for v in solid.vertices()]) / 1000.0
+        zs = np.sort(P[:, 2])
+        assert np.allclose(zs[:4], 0.0, atol=1e-9)  # bottom face on XY
+        bottom = P[np.abs(P[:, 2]) < 1e-9]
+        tri = [bottom[[0, 1, 2]], bottom[[0, 2, 3]]]
+        # area centroid of the bottom at the origin (order the 4 points around their mean first)
+        ang = np.arctan2(*(bottom - bottom.mean(0))[:, :2].T[::-1])
+        b = bottom[np.argsort(ang)]
+        a1 = np.linalg.norm(np.cross(b[1] - b[0], b[2] - b[0]))
+        a2 = np.linalg.norm(np.cross(b[2] - b[0], b[3] - b[0]))
+        cen = (a1 * (b[0] + b[1] + b[2]) / 3 + a2 * (b[0] + b[2] + b[3]) / 3) / (a1 + a2)
+        assert np.allclose(cen[:2], 0.0, atol=1e-9)
+        del tri
+        # thickness: the top face 0.1 m above
+        assert np.isclose(zs[-1], m["thickness_m"], atol=1e-9) or zs[-1] > m["thickness_m"]
+        M = np.array(c["mold_vertices"])
+        for eid in c["members"]:
+            e = els[eid]
+            T = np.array(e["mold_transform"])
+            placed = M @ T[:3, :3].T + T[:3, 3]
+            order = e["mold_vertex_of"]
+            V = np.vstack([np.array(e["bottom"])[order], np.array(e["top"])[order]])
+            assert (
+                np.abs(placed - V).max() * 1e3 <= m["metrics"]["congruence_error_mm"]["tolerance"]
+            )
+
+
+def test_bom(c2_48_package):
+    _, out, m = c2_48_package
+    rows = list(csv.DictReader(open(out / "bom.csv")))
+    molds = [r for r in rows if r["mold"] != "total"]
+    assert len(molds) == m["k"]
+    assert sum(int(r["count"]) for r in molds) == m["N"]
+    for r in molds:
+        assert float(r["mass_kg"]) == pytest.approx(float(r["volume_m3"]) * 2400.0, rel=1e-4)
+        assert len(r["element_ids"].split()) == int(r["count"])
+    total = [r for r in rows if r["mold"] == "total"][0]
+    vol = sum(volumes(np.vstack([e["bottom"], e["top"]])[None])[0] for e in m["elements"])
+    assert float(total["total_volume_m3"]) == pytest.approx(vol, rel=1e-5)
+
+
+def test_iges_keeps_solids(c2_48_package):
+    from fabshell.inspect import _read_iges_solids
+
+    _, out, m = c2_48_package
+    n, valid, vol = _read_iges_solids(out / "assembly.igs")
+    assert n == m["N"] and valid
+
+
+def test_inspect_passes_and_catches_a_tampered_manifest(c2_48_package, tmp_path, capsys):
+    _, out, _ = c2_48_package
+    assert main(["inspect", str(out), "--quiet"]) == 0
+    assert "PASS" in capsys.readouterr().out
+    bad = tmp_path / "bad"
+    shutil.copytree(out, bad)
+    doc = json.loads((bad / "manifest.json").read_text())
+    doc["metrics"]["congruence_error_mm"]["value"] *= 0.5  # claims better than the files are
+    (bad / "manifest.json").write_text(json.dumps(doc))
+    code = main(["inspect", str(bad), "--quiet", "--no-iges"])
+    cap = capsys.readouterr()
+    assert code != 0 and "congruence" in cap.err and "FAIL" in cap.out
+
+
+def test_existing_package_is_not_overwritten(c2_48_package, capsys):
+    _, out, _ = c2_48_package
+    before = (out / "manifest.json").stat().st_mtime_ns
+    code = main(["run", "c2-48", "--out", str(out), "--quiet"])
+    assert code != 0 and "--force" in capsys.readouterr().err
+    assert (out / "manifest.json").stat().st_mtime_ns == before
+
+
+def test_export_from_a_manifest(c2_48_package, tmp_path):
+    _, out, m = c2_48_package
+    dest = tmp_path / "again"
+    assert main(["export", str(out / "manifest.json"), "--out", str(dest), "--quiet"]) == 0
+    names = sorted(p.relative_to(out).as_posix() for p in out.rglob("*.step"))
+    assert names == sorted(p.relative_to(dest).as_posix() for p in dest.rglob("*.step"))
+    assert main(["inspect", str(dest), "--quiet", "--no-iges"]) == 0
+
+
+def test_killed_run_leaves_no_partial_package(tmp_path):
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "fabshell", "run", "c2-48", "--out", str(out), "--quiet"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    staging = f".{out.name}.partial-{proc.pid}"
+    t0 = time.time()
+    while time.time() - t0 < 300 and proc.poll() is None:
+        if (tmp_path / staging).exists() and any((tmp_path / staging).iterdir()):
+            break
+        time.sleep(0.02)
+    assert proc.poll() is None, "the run ended before the export could be interrupted"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not out.exists()  # no package, not even a partial one
+    # the next run cleans up the dead process's staging folder
+    assert main(["run", "c2-48", "--out", str(out), "--quiet", "--no-brep"]) == 0
+    assert not (tmp_path / staging).exists() and (out / "manifest.json").is_file()
+
+
+FREECAD_SCRIPT = r"""
+import sys
+import Part
+asm, mold = sys.argv[-2], sys.argv[-1]
+s = Part.read(asm)
+print("SOLIDS", len(s.Solids))
+print("VALID", all(x.isValid() for x in s.Solids))
+m = Part.read(mold)
+print("MOLD_SOLIDS", len(m.Solids), m.Solids[0].isValid())
+zs = sorted(f.CenterOfMass.z for f in m.Solids[0].Faces if abs(f.normalAt(0, 0).z) > 0.999)
+print("THICKNESS_MM", zs[-1] - zs[0])
+"""
+
+
+def test_freecad_reads_the_package(c2_48_package, tmp_path):
+    _, out, m = c2_48_package
+    exe = shutil.which("freecadcmd")
+    assert exe, "freecadcmd is not installed (.ci/run installs Debian's freecad)"
+    script = tmp_path / "check.py"
+    script.write_text(FREECAD_SCRIPT)
+    mold = out / m["clusters"][0]["mold_file"]
+    # freecadcmd runs the script with the file paths after it
+    r = subprocess.run(
+        [exe, str(script), "--pass", str(out / "assembly.step"), str(mold)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    text = r.stdout + r.stderr
+    if "SOLIDS" not in text:  # older freecadcmd: pass arguments through the environment
+        env = dict(os.environ, FABSHELL_ASM=str(out / "assembly.step"), FABSHELL_MOLD=str(mold))
+        script.write_text(
+            FREECAD_SCRIPT.replace(
+                "asm, mold = sys.argv[-2], sys.argv[-1]",
+                "import os\nasm, mold = os.environ['FABSHELL_ASM'], os.environ['FABSHELL_MOLD']",
+            )
+        )
+        r = subprocess.run([exe, str(script)], capture_output=True, text=True, timeout=600, env=env)
+        text = r.stdout + r.stderr
+    lines = dict(
+        line.split(" ", 1)
+        for line in text.splitlines()
+        if line.split(" ")[0] in ("SOLIDS", "VALID", "MOLD_SOLIDS", "THICKNESS_MM")
+    )
+    assert int(lines["SOLIDS"]) == m["N"], text
+    assert lines["VALID"].strip() == "True"
+    assert lines["MOLD_SOLIDS"].split() == ["1", "True"]
+    assert float(lines["THICKNESS_MM"]) == pytest.approx(100.0, abs=1e-6)
+
+
+def test_gmsh_meshes_the_assembly_for_fea(c2_48_package, tmp_path):
+    import gmsh
+
+    _, out, m = c2_48_package
+    gmsh.initialize(["-noenv"])
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.option.setNumber("Geometry.OCCImportLabels", 1)
+        gmsh.model.add("shell")
+        gmsh.model.occ.importShapes(str(out / "assembly.step"))
+        gmsh.model.occ.synchronize()
+        vols = gmsh.model.getEntities(3)
+        assert len(vols) == m["N"]
+        for _, tag in vols:
+            gmsh.model.addPhysicalGroup(3, [tag], name=f"V{tag}")
+        gmsh.option.setNumber("Mesh.MeshSizeMin", 300.0)
+        gmsh.option.setNumber("Mesh.MeshSizeMax", 800.0)
+        gmsh.model.mesh.generate(3)
+        groups = gmsh.model.getPhysicalGroups(3)
+        assert len(groups) == m["N"]
+        for dim, tag in groups:
+            (ent,) = gmsh.model.getEntitiesForPhysicalGroup(dim, tag)
+            types, elems, _ = gmsh.model.mesh.getElements(3, int(ent))
+            assert sum(len(e) for e in elems) > 0  # every element has tetrahedra
+        gmsh.write(str(tmp_path / "shell.msh"))
+        assert (tmp_path / "shell.msh").stat().st_size > 0
+    finally:
+        gmsh.finalize()
