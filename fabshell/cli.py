@@ -26,12 +26,11 @@ def _add_input_args(p: argparse.ArgumentParser) -> None:
         help="support rule for --mesh, repeatable: boundary, corners, boundary-except-corners, "
         "sides:xmin,ymax, lowest, ids:1,2,3, or FILE.json with vertex ids",
     )
-    p.add_argument("--level", type=int, default=0, help="extra subdivision levels (default 0)")
+    p.add_argument("--level", type=int, help="extra subdivision levels (default 0)")
     p.add_argument("--rise", type=float, metavar="M", help="rise of the highest vertex, metres")
     p.add_argument(
         "--solver",
         choices=["newton", "dr"],
-        default="newton",
         help="form finding: newton (fast, default) or dr (the paper's explicit relaxation)",
     )
 
@@ -107,6 +106,17 @@ def build_parser() -> argparse.ArgumentParser:
         "elements that meet every tolerance, and write the package (default exports/<case>/).",
     )
     _add_input_args(p)
+    p.add_argument(
+        "--formfound",
+        action="store_true",
+        default=None,
+        help="--mesh is a shell form-found elsewhere (Rhino/Kangaroo, COMPAS): start at planarization",
+    )
+    p.add_argument(
+        "--config",
+        metavar="FILE.toml",
+        help="a design file (fabshell init); options given here win",
+    )
     _add_run_args(p)
     p.add_argument("--out", metavar="DIR", help="package folder (default exports/<name>)")
     p.add_argument("--force", action="store_true", help="replace an existing package")
@@ -131,6 +141,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-iges", action="store_true", help="skip reading assembly.igs back")
     _common(p)
 
+    p = sub.add_parser("report", help="(re)write report/ of a package from its manifest")
+    p.add_argument("folder", metavar="DIR", help="package folder")
+    _common(p)
+
+    p = sub.add_parser("init", help="write a commented design.toml with every parameter")
+    p.add_argument("path", metavar="FILE", nargs="?", default="design.toml")
+    p.add_argument("--force", action="store_true", help="replace an existing file")
+    _common(p)
+
     p = sub.add_parser("bench", help="benchmarks; results go to docs/benchmarks.md")
     p.add_argument("what", choices=["formfind", "run"], help="which benchmark")
     p.add_argument("--variants", nargs="*", help="run: default cong3 cong10 paper (default: all)")
@@ -143,27 +162,98 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _shell_input(args):
+def _config(args) -> dict:
+    """The design file given with --config (``{}`` without one)."""
+    path = getattr(args, "config", None)
+    if not path:
+        return {}
+    from .config import read_config
+
+    return read_config(path)
+
+
+def _pick(cli_value, cfg: dict, section: str, key: str, default=None):
+    """A command-line value if given, else the design file's, else the default."""
+    if cli_value is not None:
+        return cli_value
+    return cfg.get(section, {}).get(key, default)
+
+
+def _shell_input(args, cfg: dict | None = None):
     from .inputs import load_case, load_mesh_file
 
-    if args.case and args.mesh:
+    cfg = cfg or {}
+    case = _pick(args.case, cfg, "input", "case")
+    mesh = _pick(args.mesh, cfg, "input", "mesh")
+    if args.case is None and args.mesh is not None:
+        case = None  # the command line chose a mesh over the design file's case
+    if args.mesh is None and args.case is not None:
+        mesh = None
+    supports = _pick(args.supports, cfg, "input", "supports")
+    level = _pick(args.level, cfg, "input", "level", 0)
+    formfound = bool(
+        _pick(getattr(args, "formfound", None) or None, cfg, "input", "formfound", False)
+    )
+    if case and mesh:
         raise InputError("give either a CASE or --mesh FILE.obj, not both")
-    if args.mesh:
-        return load_mesh_file(args.mesh, args.supports, level=args.level)
-    if args.supports:
+    if mesh:
+        return load_mesh_file(mesh, supports, level=level, formfound=formfound)
+    if supports:
         raise InputError("--supports applies to --mesh; a built-in case has its own supports")
+    if formfound:
+        raise InputError("--formfound applies to --mesh (a shell form-found elsewhere)")
     from .cases import DEFAULT_CASE
 
-    return load_case(args.case or DEFAULT_CASE, args.level)
+    return load_case(case or DEFAULT_CASE, level)
 
 
-def _formfind_options(args, shell):
+def _formfind_options(args, shell, cfg: dict | None = None):
     from .formfind import FormFindOptions
 
-    rise = args.rise if args.rise is not None else shell.rise_m
-    if rise is None:
+    cfg = cfg or {}
+    rise = _pick(args.rise, cfg, "formfind", "rise_m", shell.rise_m)
+    if rise is None and not shell.source.get("formfound"):
         raise InputError("a plan from a file needs --rise M (height of the highest vertex, metres)")
-    return FormFindOptions(solver=args.solver, rise_m=rise)
+    ff = cfg.get("formfind", {})
+    return FormFindOptions(
+        solver=_pick(args.solver, cfg, "formfind", "solver", "newton"),
+        rise_m=rise,
+        rest_length_factor=ff.get("rest_length_factor", 1.0),
+        stiffness=ff.get("stiffness", 1.0),
+    )
+
+
+def effective_config(shell, ff, params, out: Path, brep: bool) -> dict:
+    """The design file that re-runs this package exactly."""
+    from .config import RUN_SECTIONS
+
+    src = shell.source
+    inp = {"level": src.get("level", 0)}
+    if "case" in src:
+        inp["case"] = src["case"]
+    else:
+        supports = [
+            str(Path(r).resolve()) if r.lower().endswith(".json") else r for r in src["supports"]
+        ]
+        inp.update(
+            mesh=str(Path(src["mesh_file"]).resolve()),
+            supports=supports,
+            formfound=bool(src.get("formfound")),
+        )
+    values = params.to_dict()
+    doc = {
+        "input": inp,
+        "formfind": {
+            "rise_m": ff.rise_m,
+            "solver": ff.solver.value,
+            "rest_length_factor": ff.rest_length_factor,
+            "stiffness": ff.stiffness,
+        },
+    }
+    for section, keys in RUN_SECTIONS.items():
+        doc[section] = {k: values[k] for k in keys}
+    doc["output"] = {"out": str(Path(out).resolve()), "brep": brep}
+    return doc
 
 
 def cmd_cases(args) -> int:
@@ -212,10 +302,13 @@ def cmd_formfind(args) -> int:
     return 0
 
 
-def _run_parameters(args):
+def _run_parameters(args, cfg: dict | None = None):
+    from .config import run_values
     from .params import PARAMETERS, RunParameters
 
-    values = {}
+    values = run_values(cfg or {})
+    if getattr(args, "config", None):
+        RunParameters.from_dict(values, args.config)  # name the design file in its errors
     for key in PARAMETERS:
         v = getattr(args, key, None)
         if v is not None:
@@ -224,23 +317,29 @@ def _run_parameters(args):
 
 
 def cmd_run(args) -> int:
+    from .config import dump
     from .errors import ConvergenceError
     from .outdir import check_writable, staged_directory
     from .package import summary_line, write_package
     from .pipeline import run_shell
     from .progress import Progress
 
-    shell = _shell_input(args)
-    params = _run_parameters(args)
-    ff = _formfind_options(args, shell)
-    out = Path(args.out) if args.out else Path("exports") / shell.name
+    cfg = _config(args)
+    shell = _shell_input(args, cfg)
+    params = _run_parameters(args, cfg)
+    ff = _formfind_options(args, shell, cfg)
+    out_cfg = cfg.get("output", {})
+    out = Path(_pick(args.out, cfg, "output", "out", None) or Path("exports") / shell.name)
+    brep = False if args.no_brep else bool(out_cfg.get("brep", True))
     check_writable(out, args.force)
     progress = Progress(enabled=False if args.quiet else None)
     result = run_shell(shell, params, ff, progress)
+    effective = effective_config(shell, ff, params, out, brep)
     with staged_directory(out, args.force) as tmp:
         manifest = write_package(
-            tmp, result, progress.text(), brep=not args.no_brep, progress=progress
+            tmp, result, progress.text(), brep=brep, progress=progress, effective=effective
         )
+        (tmp / "design.toml").write_text(dump(effective), encoding="utf-8")
     progress.done("package written")
     print(summary_line(manifest))
     print(f"k: {manifest['k_established']}")
@@ -298,6 +397,46 @@ def cmd_inspect(args) -> int:
     return 0
 
 
+def cmd_report(args) -> int:
+    import shutil
+    import tempfile
+
+    from .errors import ExportError
+    from .report import write_report
+
+    folder = Path(args.folder)
+    if not (folder / "manifest.json").is_file():
+        raise InputError(f"{folder} is not a package (no manifest.json)")
+    # build the new report aside, then swap it in: whole or not at all
+    with tempfile.TemporaryDirectory(dir=folder) as tmp:
+        from .manifest import load_manifest
+
+        man = load_manifest(folder)
+        write_report(Path(tmp), man)
+        old = folder / "report"
+        if old.exists():
+            try:
+                shutil.rmtree(old)
+            except OSError as exc:
+                raise ExportError(f"cannot replace {old}: {exc}") from exc
+        shutil.move(str(Path(tmp) / "report"), str(old))
+    for p in sorted((folder / "report").iterdir()):
+        print(p)
+    return 0
+
+
+def cmd_init(args) -> int:
+    from .config import template
+    from .errors import ExportError
+
+    path = Path(args.path)
+    if path.exists() and not args.force:
+        raise ExportError(f"{path} already exists; pass --force to replace it")
+    path.write_text(template(), encoding="utf-8")
+    print(f"wrote {path}: edit it, then run `fabshell run --config {path}`")
+    return 0
+
+
 def cmd_bench(args) -> int:
     from .bench import bench_formfind, bench_run
 
@@ -314,6 +453,8 @@ COMMANDS = {
     "run": cmd_run,
     "export": cmd_export,
     "inspect": cmd_inspect,
+    "report": cmd_report,
+    "init": cmd_init,
     "bench": cmd_bench,
 }
 

@@ -22,7 +22,6 @@ true size:
 
 from __future__ import annotations
 
-import colorsys
 import csv
 from pathlib import Path
 
@@ -45,6 +44,7 @@ from OCP.IGESControl import IGESControl_Controller, IGESControl_Writer
 from OCP.Interface import Interface_Static
 from OCP.TopoDS import TopoDS, TopoDS_Compound, TopoDS_Shell, TopoDS_Solid
 
+from .colours import cluster_colours
 from .errors import BRepError, ExportError
 from .metrics import HEXA_FACES, volumes
 
@@ -126,17 +126,6 @@ def solid_volume(shape) -> float:
     props = GProp_GProps()
     BRepGProp.VolumeProperties_s(shape, props)
     return float(props.Mass())
-
-
-def cluster_colours(k: int) -> list[tuple[float, float, float]]:
-    """Distinct colours (golden-ratio hues), the same ones the reports use."""
-    out = []
-    for i in range(k):
-        h = (i * 0.618033988749895) % 1.0
-        out.append(
-            colorsys.hsv_to_rgb(h, 0.55 + 0.35 * ((i // 7) % 2), 0.92 - 0.25 * ((i // 3) % 2))
-        )
-    return out
 
 
 def write_iges(path: Path, shapes_mm) -> None:

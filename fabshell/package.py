@@ -39,17 +39,34 @@ def write_meshes(folder: Path, r) -> None:
 
 
 def write_package(
-    folder: str | Path, r, log_text: str = "", brep: bool = True, progress=None
+    folder: str | Path,
+    r,
+    log_text: str = "",
+    brep: bool = True,
+    progress=None,
+    report: bool = True,
+    effective: dict | None = None,
 ) -> dict:
-    """Write every file of the package of run result ``r`` into ``folder``; returns the manifest."""
+    """Write every file of the package of run result ``r`` into ``folder``; returns the manifest.
+
+    ``effective``: the design file of the run (recorded so that it can be re-run exactly)."""
     folder = Path(folder)
     manifest = build_manifest(r)
+    if effective is not None:
+        manifest["effective_config"] = effective
     write_meshes(folder, r)
     if brep:
         from .export import write_brep
 
         manifest["files"] = write_brep(folder, manifest, progress=progress)
     write_json(folder / "manifest.json", manifest)
+    if report:
+        from .report import write_report
+
+        write_report(folder, manifest)
+    if progress is not None:
+        progress(f"package: {len(manifest['elements'])} elements, {manifest['k']} molds written")
+        log_text = progress.text() if hasattr(progress, "text") else log_text
     (folder / "fabshell.log").write_text(log_text, encoding="utf-8")
     return manifest
 

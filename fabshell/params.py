@@ -168,4 +168,7 @@ class RunParameters:
             raise InputError(
                 f"{source}: unknown key {unknown[0]!r}; allowed keys: {', '.join(PARAMETERS)}"
             )
-        return cls(**d)
+        try:
+            return cls(**d)
+        except InputError as exc:
+            raise InputError(f"{source}: {exc}") from None

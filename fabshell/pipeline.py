@@ -135,6 +135,7 @@ def run_shell(
     from .symmetry import detect_symmetry, symmetrize
 
     params = params or RunParameters()
+    formfound = formfound or bool(shell.source.get("formfound"))
     timings: dict[str, float] = {}
     t = time.perf_counter()
     if formfound:

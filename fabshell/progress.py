@@ -10,19 +10,29 @@ list kept in memory, written into the package as ``fabshell.log``).
 
 from __future__ import annotations
 
+import re
 import sys
 import time
 
 
 class Progress:
-    def __init__(self, enabled: bool | None = None, stream=None, min_interval_s: float = 0.1):
+    def __init__(
+        self,
+        enabled: bool | None = None,
+        stream=None,
+        min_interval_s: float = 0.1,
+        log_interval_s: float = 0.25,
+    ):
         self.stream = stream if stream is not None else sys.stderr
         if enabled is None:
             enabled = bool(getattr(self.stream, "isatty", lambda: False)())
         self.enabled = enabled
         self.min_interval_s = min_interval_s
         self.t0 = time.perf_counter()
+        self.log_interval_s = log_interval_s
         self._last = 0.0
+        self._last_log = -float("inf")
+        self._last_kind = None
         self._width = 0
         self.log: list[str] = []
 
@@ -30,10 +40,16 @@ class Progress:
         return f"[{time.perf_counter() - self.t0:7.1f} s]"
 
     def __call__(self, message: str) -> None:
-        self.log.append(f"{self._stamp()} {message}")
+        now = time.perf_counter()
+        # iteration lines are many: the log keeps one per log_interval_s of each kind
+        # (a kind is the text before the first digit); a new kind is always logged
+        kind = re.split(r"\d", message, maxsplit=1)[0]
+        if kind != self._last_kind or now - self._last_log >= self.log_interval_s:
+            self.log.append(f"{self._stamp()} {message}")
+            self._last_log = now
+            self._last_kind = kind
         if not self.enabled:
             return
-        now = time.perf_counter()
         if now - self._last < self.min_interval_s:
             return
         self._last = now

@@ -55,6 +55,13 @@ class SearchRecord:
     seconds: float
     merges: int
     note: str
+    optimizer_worst: dict = field(default_factory=dict)
+
+    @property
+    def binding(self) -> str | None:
+        """The tolerance the optimizer missed by the most (None when all were met)."""
+        bad = {k: v for k, v in self.optimizer_worst.items() if v > 1.0}
+        return max(bad, key=bad.get) if bad else None
 
     def to_dict(self) -> dict:
         return {
@@ -64,6 +71,8 @@ class SearchRecord:
             "seconds": self.seconds,
             "merges_tried": self.merges,
             "note": self.note,
+            "optimizer_worst": self.optimizer_worst,
+            "binding": self.binding,
         }
 
 
@@ -252,7 +261,7 @@ class MergeSearch:
             **kw,
         )
 
-    def _record(self, k, feasible, metrics: Metrics | None, t, merges, note):
+    def _record(self, k, feasible, metrics: Metrics | None, t, merges, note, worst=None):
         self.records.append(
             SearchRecord(
                 int(k),
@@ -261,6 +270,7 @@ class MergeSearch:
                 float(t),
                 int(merges),
                 note,
+                {key: float(v) for key, v in (worst or {}).items()},
             )
         )
 
@@ -372,7 +382,10 @@ class MergeSearch:
 
             prob.opt = replace(self.opt, lm_iterations=40, lsq_rounds=10, stall_iterations=4)
         z0 = prob.initial_z()
-        res = optimize(prob, z0)
+        prefix = f"k search: k = {a.k} ({note.strip() or 'attempt'}): "
+        res = optimize(
+            prob, z0, None if self.progress is None else (lambda m: self.progress(prefix + m))
+        )
         try:
             metrics, _ = self.measure(res.vertices, a, res.bevels)
         except np.linalg.LinAlgError:  # the failed geometry has degenerate elements
@@ -399,7 +412,9 @@ class MergeSearch:
                 )
                 + ")"
             )
-            self._record(a.k, ok, metrics, time.perf_counter() - t, len(pairs), note + why)
+            self._record(
+                a.k, ok, metrics, time.perf_counter() - t, len(pairs), note + why, res.worst
+            )
         if ok:
             return SearchState(lab, perm, res.vertices, res.bevels), metrics, (prob, res, a)
         return None, metrics, (prob, res, a)

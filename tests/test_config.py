@@ -1,0 +1,118 @@
+"""Design files (issue 5): `fabshell init` template, `fabshell run --config`, errors that name
+the key, the value and what is allowed, and the effective parameters that re-run a package
+exactly; and the entry with a mesh form-found elsewhere (`--formfound`)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from fabshell.cli import main
+from fabshell.config import read_config, run_values
+from fabshell.config import tomllib as _toml
+from fabshell.inputs import load_case
+from fabshell.mesh import VertexTag
+from fabshell.objio import read_obj
+from fabshell.params import PARAMETERS, RunParameters
+
+loads_toml = _toml.loads
+
+
+def test_init_template_has_every_parameter_and_reads_back_as_the_defaults(tmp_path, capsys):
+    path = tmp_path / "design.toml"
+    assert main(["init", str(path)]) == 0
+    text = path.read_text()
+    for key in PARAMETERS:
+        assert f"\n{key} = " in text, f"{key} missing from the template"
+    assert "m (" in text or ", m" in text  # units are spelled out
+    assert "0.001 to 1000 mm" in text  # ranges are spelled out
+    doc = read_config(path)
+    assert RunParameters.from_dict(run_values(doc)) == RunParameters()
+    # it does not overwrite without --force
+    assert main(["init", str(path)]) != 0
+    assert "exists" in capsys.readouterr().err
+    assert main(["init", str(path), "--force"]) == 0
+
+
+@pytest.mark.parametrize(
+    "body, words",
+    [
+        ("[search]\nseeed = 3\n", ["'seeed'", "[search]", "seed, allow_flip"]),
+        ("[tolerances]\ntol_congruence_mm = -2\n", ["tol_congruence_mm", "-2", "0.001 to 1000 mm"]),
+        ('[elements]\nbevel_mode = "round"\n', ["bevel_mode", "'round'", "mold, prism, exact"]),
+        ('[elements]\nthickness_m = "thick"\n', ["thickness_m", "'thick'"]),
+        ("[input]\nlevel = 12\n", ["level", "12", "0 to 8"]),
+        ('[formfind]\nsolver = "fast"\n', ["solver", "'fast'", "newton or dr"]),
+        ("[colour]\na = 1\n", ["[colour]", "[input]", "[tolerances]"]),
+        ("tol = [\n", ["not valid TOML"]),
+    ],
+)
+def test_bad_design_file_names_key_value_and_what_is_allowed(tmp_path, capsys, body, words):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text(body)
+    out = tmp_path / "pkg"
+    assert main(["run", "--config", str(cfg), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and str(cfg) in err
+    for w in words:
+        assert w in err, f"{w!r} not in {err!r}"
+    assert not out.exists()
+
+
+def test_command_line_wins_over_the_design_file(tmp_path):
+    from fabshell.cli import _run_parameters, build_parser
+
+    cfg = tmp_path / "d.toml"
+    cfg.write_text(
+        "[tolerances]\ntol_congruence_mm = 3.0\ntol_planar_mm = 0.4\n[search]\nseed = 5\n"
+    )
+    args = build_parser().parse_args(["run", "--config", str(cfg), "--tol-congruence-mm", "2"])
+    p = _run_parameters(args, read_config(cfg))
+    assert (p.tol_congruence_mm, p.tol_planar_mm, p.seed) == (2.0, 0.4, 5)
+
+
+def test_package_design_file_reruns_it_exactly(c2_48_package, tmp_path):
+    code, out, man = c2_48_package
+    design = out / "design.toml"
+    doc = loads_toml(design.read_text())
+    assert doc["input"]["case"] == "c2-48"
+    assert man["effective_config"]["tolerances"]["tol_congruence_mm"] == 1.0
+    for section in ("elements", "tolerances", "search", "bom"):
+        assert doc[section] == man["effective_config"][section]
+    again = tmp_path / "again"
+    assert main(["run", "--config", str(design), "--out", str(again), "--no-brep", "--quiet"]) == 0
+    man2 = json.loads((again / "manifest.json").read_text())
+    assert man2["parameters"] == man["parameters"]
+    assert man2["k"] == man["k"]
+    np.testing.assert_array_equal(
+        np.array(man2["optimized_mesh"]["vertices"]), np.array(man["optimized_mesh"]["vertices"])
+    )
+    assert [c["members"] for c in man2["clusters"]] == [c["members"] for c in man["clusters"]]
+
+
+def test_formfound_mesh_enters_at_planarization(tmp_path, capsys):
+    ff = tmp_path / "ff"
+    assert main(["formfind", "c2-48", "--out", str(ff), "--quiet"]) == 0
+    shell = ff / "relaxed.obj"
+    # a 3D shell without --formfound is refused, with the hint
+    assert main(["run", "--mesh", str(shell), "--supports", "lowest", "--quiet"]) == 2
+    assert "--formfound" in capsys.readouterr().err
+    out = tmp_path / "pkg"
+    argv = ["run", "--mesh", str(shell), "--formfound", "--supports", "lowest"]
+    assert main([*argv, "--out", str(out), "--no-brep", "--quiet", "--max-seconds", "5"]) == 0
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["feasible"] and man["k"] <= man["symmetry"]["n_orbits"] == 12
+    assert man["source"]["formfound"] is True
+    assert "formfind" not in man["timings_s"] and "planarize" in man["timings_s"]
+    # the supports are the lowest vertices and did not move; the shape is the given one
+    given = read_obj(shell).vertices
+    planar = read_obj(out / "mesh" / "planar.obj").vertices
+    low = np.flatnonzero(given[:, 2] <= given[:, 2].min() + 1e-9)
+    case_supports = np.flatnonzero(load_case("c2-48").mesh.tags == VertexTag.SUPPORT)
+    np.testing.assert_array_equal(low, case_supports)
+    np.testing.assert_allclose(planar[low], given[low], atol=1e-12)
+    # the same planarization as `fabshell formfind` did on the same shell (then symmetrized)
+    np.testing.assert_allclose(planar, read_obj(ff / "planar.obj").vertices, atol=1e-6)
+    assert loads_toml((out / "design.toml").read_text())["input"]["formfound"] is True

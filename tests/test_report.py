@@ -1,0 +1,128 @@
+"""Reports (issue 5): the PNGs are real images, summary.md says what the manifest says,
+`fabshell report` rebuilds them from the manifest alone, progress goes to stderr only on a
+terminal and always to the package log."""
+
+from __future__ import annotations
+
+import io
+import shutil
+
+import matplotlib.image as mpimg
+import numpy as np
+import pytest
+
+from fabshell.cli import main
+from fabshell.colours import cluster_colours
+from fabshell.progress import Progress
+
+IMAGES = {
+    "clusters_top.png": (700, 900),
+    "search_curves.png": (800, 1100),
+    "set_sizes.png": (700, 900),
+    "view_3d.png": (700, 900),
+}
+
+
+def _read_png(path):
+    with open(path, "rb") as f:
+        assert f.read(8) == b"\x89PNG\r\n\x1a\n", f"{path} is not a PNG"
+    return mpimg.imread(path)
+
+
+@pytest.mark.parametrize("name", sorted(IMAGES))
+def test_report_images_are_real_and_not_blank(c2_48_package, name):
+    code, out, man = c2_48_package
+    img = _read_png(out / "report" / name)
+    assert img.shape[:2] == IMAGES[name]
+    rgb = img[..., :3].reshape(-1, 3)
+    # not blank: a real share of the pixels differ from the white page, in many colours
+    inked = np.mean(np.any(rgb < 0.95, axis=1))
+    assert inked > 0.03, f"{name}: only {inked:.1%} of the pixels are drawn"
+    assert len(np.unique(np.round(rgb * 255).astype(int), axis=0)) > 50
+
+
+def test_top_view_shows_every_mold_colour(c2_48_package):
+    code, out, man = c2_48_package
+    img = _read_png(out / "report" / "clusters_top.png")[..., :3]
+    px = np.round(img.reshape(-1, 3) * 255).astype(int)
+    colours = np.round(np.array(cluster_colours(man["k"])) * 255).astype(int)
+    for i, c in enumerate(colours):
+        n = int(np.sum(np.all(np.abs(px - c) <= 2, axis=1)))
+        # every mold fills at least one element's worth of pixels (4 elements per mold at least)
+        assert n > 500, f"mold M{i + 1:02d} colour {c} covers only {n} pixels"
+
+
+def test_summary_tells_what_the_manifest_says(c2_48_package):
+    code, out, man = c2_48_package
+    text = (out / "report" / "summary.md").read_text(encoding="utf-8")
+    assert text.startswith(f"# c2-48: {man['k']} molds for {man['N']} elements")
+    assert "All tolerances met." in text
+    m = man["metrics"]
+    assert (
+        f"| congruence of every solid vertex to its mold, mm | {m['congruence_error_mm']['value']:.4g} | 1 | yes |"
+        in text
+    )
+    assert f"| planarity of faces, mm | {m['planarity_mm']['value']:.4g} | 0.5 | yes |" in text
+    for c in man["clusters"]:
+        assert f"| {c['id']} | {c['count']} |" in text
+    assert sum(c["count"] for c in man["clusters"]) == man["N"]
+    assert "The tolerance that kept k from being lower:" in text
+    assert "not determined" not in text  # the c2-48 search does record failures below k_min
+    for stage in man["timings_s"]:
+        assert f"| {stage} |" in text
+    for img in IMAGES:
+        assert f"]({img})" in text
+
+
+def test_report_command_rebuilds_from_the_manifest(c2_48_package, tmp_path, capsys):
+    code, out, man = c2_48_package
+    copy = tmp_path / "pkg"
+    shutil.copytree(out, copy)
+    shutil.rmtree(copy / "report")
+    assert main(["report", str(copy), "--quiet"]) == 0
+    for name in [*IMAGES, "summary.md"]:
+        assert (copy / "report" / name).stat().st_size > 1000
+    assert (copy / "report" / "summary.md").read_text() == (
+        out / "report" / "summary.md"
+    ).read_text()
+    assert main(["report", str(tmp_path / "nowhere")]) == 2
+    assert "no manifest.json" in capsys.readouterr().err
+
+
+def test_progress_only_on_a_terminal_but_always_in_the_log():
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    quiet_stream = io.StringIO()
+    p = Progress(stream=quiet_stream, log_interval_s=0.0)  # not a terminal: nothing printed
+    p("form finding: iteration 1")
+    p.done("form finding done")
+    assert quiet_stream.getvalue() == ""
+    assert "form finding: iteration 1" in p.text() and "form finding done" in p.text()
+
+    tty = Tty()
+    p = Progress(stream=tty, min_interval_s=0.0)
+    p("k search: k = 12")
+    p.done("done")
+    assert "\rk" not in tty.getvalue()  # time stamp first
+    assert "k search: k = 12" in tty.getvalue() and tty.getvalue().endswith("\n")
+    assert tty.getvalue().rstrip().endswith("done")
+
+    off = Tty()
+    p = Progress(enabled=False, stream=off)  # --quiet
+    p("x")
+    p.done("y")
+    assert off.getvalue() == ""
+
+
+def test_run_log_in_the_package_and_quiet_stderr(c2_48_package):
+    code, out, man = c2_48_package
+    log = (out / "fabshell.log").read_text(encoding="utf-8")
+    for stage in (
+        "form finding",
+        "symmetry: g = 4",
+        "k search: 12 symmetry orbits",
+        "package: 48 elements",
+    ):
+        assert stage in log, f"{stage!r} missing from fabshell.log"
