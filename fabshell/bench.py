@@ -116,6 +116,14 @@ def replace_section(path: Path, key: str, body: str) -> None:
     path.write_text(text, encoding="utf-8")
 
 
+def _publish(lines: list[str], md: str | None, default: str, key: str) -> int:
+    """Print a benchmark's markdown and put it in its section of ``md`` (or ``default``)."""
+    body = "\n".join(lines)
+    print(body)
+    replace_section(Path(md) if md else Path(default), key, body)
+    return 0
+
+
 def bench_formfind(cases=None, md: str | None = None, quiet: bool = False) -> int:
     cases = cases or FORMFIND_CASES
     rows = []
@@ -207,6 +215,10 @@ def run_one(name: str, variant: str, max_seconds: str = "") -> dict:
         ts = [t for kk, t in first.items() if kk <= limit]
         return min(ts) if ts else None
 
+    if variant == "default":  # kept for `fabshell bench export`
+        _write_bench_package(name, r)
+    if variant == "default":  # kept for `fabshell bench export`
+        _write_bench_package(name, r)
     case = get_case(name)
     return {
         "case": name,
@@ -240,15 +252,131 @@ def run_one(name: str, variant: str, max_seconds: str = "") -> dict:
     }
 
 
+PACKAGES = Path("bench/out/pkg")
+
+
+def _write_bench_package(name: str, r) -> Path:
+    """The package of a run without B-rep files (manifest, meshes, report) under bench/out/pkg."""
+    import shutil
+
+    from .package import write_package
+
+    folder = PACKAGES / name
+    if folder.exists():
+        shutil.rmtree(folder)
+    folder.mkdir(parents=True)
+    write_package(folder, r, brep=False)
+    return folder
+
+
+def export_one(name: str) -> dict:
+    """Solids + STEP/IGES export of a package written by ``bench run``, then ``inspect`` of it."""
+    import shutil
+
+    from .export import write_brep
+    from .inspect import inspect_package
+    from .manifest import load_manifest
+
+    folder = PACKAGES / name
+    if not (folder / "manifest.json").is_file():  # no run benchmark yet: a short run makes one
+        from .inputs import load_case
+        from .params import RunParameters
+        from .pipeline import run_shell
+
+        _write_bench_package(name, run_shell(load_case(name), RunParameters(max_seconds=30.0)))
+    man = load_manifest(folder)
+    for sub in ("molds",):
+        shutil.rmtree(folder / sub, ignore_errors=True)
+    t = time.perf_counter()
+    files = write_brep(folder, man)
+    export_s = time.perf_counter() - t
+    man["files"] = files
+    from .outputs import write_json
+
+    write_json(folder / "manifest.json", man)
+    t = time.perf_counter()
+    ins = inspect_package(folder)
+    inspect_s = time.perf_counter() - t
+    failed = [c.name for c in ins.checks if not c.passed]
+    invalid = next(c for c in ins.checks if c.name.startswith("invalid solids"))
+
+    def size(pattern):
+        return sum(p.stat().st_size for p in folder.glob(pattern)) / 1e6
+
+    return {
+        "case": name,
+        "N": len(man["elements"]),
+        "k": len(man["clusters"]),
+        "solids": len(man["elements"]) + len(man["clusters"]),
+        "invalid_solids": int(invalid.value),
+        "inspect_passed": bool(ins.passed),
+        "failed": failed,
+        "export_s": export_s,
+        "inspect_s": inspect_s,
+        "assembly_step_mb": size("assembly.step"),
+        "assembly_igs_mb": size("assembly.igs"),
+        "molds_mb": size("molds/*"),
+        "surface_mb": size("surface.*"),
+        "peak_rss_mb": _peak_rss_mb(),
+    }
+
+
+EXPORT_CASES = ["c1-912", "c1-512", "c1-384", "c1-768", "c2-48", "c2-192", "c2-768", "c2-3072"]
+
+
+def bench_export(cases=None, md: str | None = None, quiet: bool = False) -> int:
+    cases = cases or EXPORT_CASES
+    rows = []
+    for name in cases:
+        if not quiet:
+            print(f"bench export {name} ...", file=sys.stderr, flush=True)
+        rows.append(_child("export-one", name))
+        Path("bench/out/export.json").write_text(json.dumps(rows, indent=1))
+    lines = [
+        "## Fabrication package: solids, STEP/IGES export, inspect",
+        "",
+        f"Machine: {machine()}. Run: `fabshell bench export` on {time.strftime('%Y-%m-%d')}, one "
+        "child process per row, on the manifest of the `bench run` default row. Export = every "
+        "element and mold solid built and checked by OCCT, assembly.step/.igs, molds/*.step/.igs, "
+        "surface.step/.igs, bom.csv; inspect = `fabshell inspect`: every file read back from disk "
+        "and re-measured (includes reading assembly.igs).",
+        "",
+        "| case | N | molds | solids built | invalid solids (re-read) | inspect verdict | export s | "
+        "inspect s | export + inspect s | assembly.step MB | assembly.igs MB | molds MB | "
+        "surface MB | peak MB |",
+        "|---|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        verdict = "pass" if r["inspect_passed"] else "FAIL: " + "; ".join(r["failed"])
+        invalid = r["invalid_solids"]
+        lines.append(
+            f"| {r['case']} | {r['N']} | {r['k']} | {r['solids']} | {invalid} | {verdict} | "
+            f"{r['export_s']:.1f} | {r['inspect_s']:.1f} | {r['export_s'] + r['inspect_s']:.1f} | "
+            f"{r['assembly_step_mb']:.2f} | {r['assembly_igs_mb']:.2f} | {r['molds_mb']:.2f} | "
+            f"{r['surface_mb']:.2f} | {r['peak_rss_mb']:.0f} |"
+        )
+    return _publish(lines, md, "docs/benchmarks.md", "export")
+
+
 def bench_run(
-    cases=None, variants=None, md: str | None = None, quiet: bool = False, max_seconds=None
+    cases=None,
+    variants=None,
+    md: str | None = None,
+    quiet: bool = False,
+    max_seconds=None,
+    resume: bool = False,
 ) -> int:
+    """``resume``: keep the rows of bench/out/run.json and run only the missing ones."""
     cases = cases or RUN_CASES
     variants = variants or list(RUN_VARIANTS)
-    rows = []
+    saved = Path("bench/out/run.json")
+    rows = json.loads(saved.read_text()) if resume and saved.is_file() else []
+    done = {(r["case"], r["variant"]) for r in rows}
     for name in cases:
         for v in variants:
             if name == "c2-12288" and v != "default":
+                continue
+            if (name, v) in done:
                 continue
             if not quiet:
                 print(f"bench run {name} ({v}) ...", file=sys.stderr, flush=True)
@@ -345,10 +473,166 @@ def format_run_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+OPTIMIZER_ALGORITHMS = ["LD_MMA", "LD_CCSAQ", "LD_SLSQP"]
+
+
+def optimizer_one(name: str = "c2-768", merge_fraction: str = "0.125", seconds: str = "60") -> dict:
+    """The nlopt algorithms against fabshell's least squares on one merge step of ``name``.
+
+    A. Feasibility: merge the nearest disjoint pairs of symmetry-orbit sets
+       (k: N/g -> (1 - merge_fraction) N/g), then from the planarized mesh
+       reach every tolerance with (i) fabshell's least squares (LM), (ii)
+       each nlopt algorithm alone on F_t under the aggregated constraints.
+    B. Polish: from the LM answer, each nlopt algorithm lowers F_t under the
+       constraints (150 evaluations, as ``fabshell run`` does).
+    Every outcome is re-measured by :func:`fabshell.metrics.measure` (the
+    search's ``measure``), not by the optimizer's own bookkeeping.
+    """
+    from dataclasses import replace
+
+    from .inputs import load_case
+    from .optimize import _nlopt_phase, optimize
+    from .params import RunParameters
+    from .pipeline import run_formfind
+    from .search import MergeSearch
+    from .surface import build_design_surface
+    from .symmetry import detect_symmetry, symmetrize
+
+    params = RunParameters()
+    stage = run_formfind(load_case(name))
+    sym = detect_symmetry(stage.planar.mesh)
+    planar = symmetrize(stage.planar.mesh, sym)
+    design = build_design_surface(planar)
+    search = MergeSearch(planar, design, sym, params)
+    st0 = search.initial_state()
+    n_merge = max(1, int(float(merge_fraction) * st0.k))
+    pairs, used = [], set()
+    for c in search.candidates(st0, set()):
+        sa, sb = int(st0.orbit_label[c[1]]), int(st0.orbit_label[c[2]])
+        if sa in used or sb in used:
+            continue
+        pairs.append(c)
+        used |= {sa, sb}
+        if len(pairs) == n_merge:
+            break
+    lab, perm = search.merged_state(st0, pairs)
+    a = search.assignment(lab, perm)
+    budget = float(seconds)
+
+    def problem(**kw):
+        p = search._problem(a, st0, lab)
+        p.opt = replace(search.opt, max_seconds=budget, **kw)
+        return p
+
+    def outcome(p, z, evals, secs, status):
+        m, _ = search.measure(p.vertices(z), a, p.slot_bevels(z))
+        return {
+            "feasible_internal": bool(p.feasible(z)),
+            "worst_scaled": float(max(p.worst(z).values())),
+            "F_t": float(p.objective(z)),
+            "feasible_measured": bool(m.feasible),
+            "failing": m.failing(),
+            "congruence_mm": m.congruence_error_mm.value,
+            "evaluations": int(evals),
+            "seconds": secs,
+            "status": status,
+        }
+
+    p = problem(algorithm="none")
+    z0 = p.initial_z()
+    rows_a = []
+    t = time.perf_counter()
+    res = optimize(p, z0)
+    lm_row = outcome(p, res.z, res.lm_iterations, time.perf_counter() - t, res.status)
+    rows_a.append({"method": "least squares (fabshell)", **lm_row})
+    z_lm = res.z
+    for alg in OPTIMIZER_ALGORITHMS:
+        p = problem(algorithm=alg, polish=False, max_evaluations=1000)
+        t = time.perf_counter()
+        z, n, status = _nlopt_phase(p, z0, 0.0)
+        rows_a.append(
+            {"method": f"nlopt {alg} alone", **outcome(p, z, n, time.perf_counter() - t, status)}
+        )
+    rows_b = []
+    for alg in OPTIMIZER_ALGORITHMS:
+        p = problem(algorithm=alg, polish=True, max_evaluations=150)
+        f0 = float(p.objective(z_lm))
+        t = time.perf_counter()
+        z, n, status = _nlopt_phase(p, z_lm, 0.0)
+        rows_b.append(
+            {
+                "method": f"nlopt {alg} polish",
+                "F_t_before": f0,
+                **outcome(p, z, n, time.perf_counter() - t, status),
+            }
+        )
+    return {
+        "case": name,
+        "N": planar.n_faces,
+        "k_from": st0.k,
+        "k_to": a.k,
+        "n_variables": int(p.nz),
+        "n_constraints": len(p.constraint_names()),
+        "feasibility": rows_a,
+        "polish": rows_b,
+        "budget_s": budget,
+    }
+
+
+def bench_optimizer(cases=None, md: str | None = None, quiet: bool = False) -> int:
+    name = (cases or ["c2-768"])[0]
+    if not quiet:
+        print(f"bench optimizer {name} ...", file=sys.stderr, flush=True)
+    r = _child("optimizer-one", name)
+    Path("bench/out").mkdir(parents=True, exist_ok=True)
+    Path("bench/out/optimizer.json").write_text(json.dumps(r, indent=1))
+    lines = [
+        f"Measured by `fabshell bench optimizer` on {time.strftime('%Y-%m-%d')}; machine: "
+        f"{machine()}.",
+        "",
+        f"Case {r['case']} (N = {r['N']}): one merge step from the {r['k_from']} symmetry-orbit "
+        f"sets to k = {r['k_to']} (the nearest disjoint pairs), default tolerances, mold bevels; "
+        f"{r['n_variables']} variables, {r['n_constraints']} aggregated constraints; time budget "
+        f"{r['budget_s']:.0f} s per method. 'measured' = every tolerance met when the result is "
+        "re-measured from its element vertices (`metrics.measure`).",
+        "",
+        "### A. Reaching every tolerance from the planarized mesh",
+        "",
+        "| method | feasible (measured) | worst scaled violation | F_t | iterations / evaluations "
+        "| seconds | failing | stop |",
+        "|---|---|---:|---:|---:|---:|---|---|",
+    ]
+    for row in r["feasibility"]:
+        lines.append(
+            f"| {row['method']} | {'yes' if row['feasible_measured'] else 'no'} | "
+            f"{row['worst_scaled']:.3f} | {row['F_t']:.4g} | {row['evaluations']} | "
+            f"{row['seconds']:.1f} | {', '.join(row['failing']) or '-'} | {row['status']} |"
+        )
+    lines += [
+        "",
+        "### B. Polishing F_t from the least-squares answer (150 evaluations)",
+        "",
+        "| method | F_t before | F_t after | still feasible (measured) | worst scaled | "
+        "evaluations | seconds | stop |",
+        "|---|---:|---:|---|---:|---:|---:|---|",
+    ]
+    for row in r["polish"]:
+        lines.append(
+            f"| {row['method']} | {row['F_t_before']:.4g} | {row['F_t']:.4g} | "
+            f"{'yes' if row['feasible_measured'] else 'no'} | {row['worst_scaled']:.3f} | "
+            f"{row['evaluations']} | {row['seconds']:.1f} | {row['status']} |"
+        )
+    return _publish(lines, md, "docs/optimizer.md", "optimizer")
+
+
 if __name__ == "__main__":  # child entry: python -m fabshell.bench KIND ARGS
     kind, *rest = sys.argv[1:]
     if kind == "formfind-one":
         print(json.dumps(formfind_one(*rest)))
+    elif kind == "optimizer-one":
+        print(json.dumps(optimizer_one(*rest), default=float))
+    elif kind == "export-one":
+        print(json.dumps(export_one(*rest), default=float))
     elif kind == "run-one":
         print(json.dumps(run_one(*rest), default=float))
     else:

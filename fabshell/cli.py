@@ -151,7 +151,12 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p)
 
     p = sub.add_parser("bench", help="benchmarks; results go to docs/benchmarks.md")
-    p.add_argument("what", choices=["formfind", "run"], help="which benchmark")
+    p.add_argument(
+        "what", choices=["formfind", "run", "export", "optimizer"], help="which benchmark"
+    )
+    p.add_argument(
+        "--resume", action="store_true", help="run: keep rows of bench/out/run.json, add missing"
+    )
     p.add_argument("--variants", nargs="*", help="run: default cong3 cong10 paper (default: all)")
     p.add_argument("--max-seconds", type=float, help="run: time budget of each search")
     p.add_argument(
@@ -438,12 +443,21 @@ def cmd_init(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .bench import bench_formfind, bench_run
+    from .bench import bench_export, bench_formfind, bench_optimizer, bench_run
 
     if args.what == "run":
         return bench_run(
-            args.cases, args.variants, args.md, quiet=args.quiet, max_seconds=args.max_seconds
+            args.cases,
+            args.variants,
+            args.md,
+            quiet=args.quiet,
+            max_seconds=args.max_seconds,
+            resume=args.resume,
         )
+    if args.what == "export":
+        return bench_export(args.cases, args.md, quiet=args.quiet)
+    if args.what == "optimizer":
+        return bench_optimizer(args.cases, args.md, quiet=args.quiet)
     return bench_formfind(args.cases, args.md, quiet=args.quiet)
 
 
@@ -479,3 +493,52 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())
+
+
+def parameter_table() -> str:
+    """The parameter reference of docs/parameters.md: every design-file key with its
+    command-line option, default, unit, allowed range and meaning (kept in sync by a test)."""
+    from .config import SECTIONS, _section_keys
+    from .params import PARAMETERS
+
+    run = build_parser()._subparsers._group_actions[0].choices["run"]
+    option = {}
+    for act in run._actions:
+        if act.option_strings:
+            option[act.dest] = act.option_strings[-1]
+        elif act.dest == "case":
+            option["case"] = "CASE (positional)"
+    option.update(rise_m=option.get("rise"), out=option.get("out"), brep="--no-brep (off)")
+    lines = []
+    for section in SECTIONS:
+        lines += [
+            f"### [{section}]",
+            "",
+            "| key | option | default | unit | allowed | meaning |",
+            "|---|---|---|---|---|---|",
+        ]
+        for key, (default, help_) in _section_keys(section).items():
+            unit = allowed = ""
+            if key in PARAMETERS:
+                _, lo, hi, unit, _ = PARAMETERS[key]
+                if lo is not None:
+                    allowed = f"{lo} to {hi}" if isinstance(hi, int) else f"{lo:g} to {hi:g}"
+            allowed = allowed or {
+                "bevel_mode": "mold, prism, exact",
+                "criteria": "fabshell, paper",
+                "solver": "newton, dr",
+                "level": "0 to 8",
+                "allow_flip": "true, false",
+                "formfound": "true, false",
+                "brep": "true, false",
+                "rise_m": "> 0",
+                "rest_length_factor": "> 0",
+                "stiffness": "> 0",
+            }.get(key, "")
+            if key == "rise_m":
+                unit = "m"
+            shown = "-" if default is None else f"`{default}`"
+            opt = option.get(key) or "-"
+            lines.append(f"| `{key}` | `{opt}` | {shown} | {unit} | {allowed} | {help_} |")
+        lines.append("")
+    return "\n".join(lines)

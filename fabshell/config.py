@@ -193,7 +193,8 @@ def template() -> str:
             unit = PARAMETERS[key][3] if key in PARAMETERS else ""
             if key in PARAMETERS and PARAMETERS[key][1] is not None:
                 lo, hi = PARAMETERS[key][1], PARAMETERS[key][2]
-                help_ = f"{help_}; {lo:g} to {hi:g}" + (f" {unit}" if unit else "")
+                rng = f"{lo} to {hi}" if isinstance(hi, int) else f"{lo:g} to {hi:g}"
+                help_ = f"{help_}; {rng}" + (f" {unit}" if unit else "")
             lines.append(f"# {help_}")
             if default is None:
                 example = {

@@ -126,7 +126,7 @@ def read_obj(path: str | os.PathLike) -> ObjMesh:
         more = f" and {len(not_quads) - 8} more" if len(not_quads) > 8 else ""
         raise InputError(
             f"{path}: fabshell needs a quad mesh, but {desc}{more} "
-            f"{'is' if len(not_quads) == 1 else 'are'} not quads"
+            f"{'is not a quad' if len(not_quads) == 1 else 'are not quads'}"
         )
     if not faces:
         raise InputError(f"{path}: no faces found")

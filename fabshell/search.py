@@ -547,12 +547,18 @@ class MergeSearch:
                 f"{n_final} of the {n_cand} candidate merges to k = {st.k - 1} were tried from the "
                 "final geometry, all infeasible; the rest were not tried"
             )
+        elif st.k == 1:
+            est = (
+                f"k_min = 1 (one mold for every element, the least possible), reached by merging "
+                f"from the {self.sym.n_orbits} symmetry orbits (k = N/g) in {rounds} rounds"
+            )
         else:
             est = (
                 f"k_min = {st.k}, reached by merging from the {self.sym.n_orbits} symmetry orbits "
                 f"(k = N/g) in {rounds} rounds; at k = {st.k} every one of the {n_final} candidate "
                 f"merges to k = {st.k - 1} (each set with its {self.verify_neighbors} nearest sets in "
-                "shape) was tried from the final geometry and none met every tolerance"
+                "shape) was tried from the final geometry and none met every tolerance (the "
+                "smallest k of this search: other partitions into fewer sets are not ruled out)"
             )
         return SearchResult(
             state=st,

@@ -116,3 +116,14 @@ def test_formfound_mesh_enters_at_planarization(tmp_path, capsys):
     # the same planarization as `fabshell formfind` did on the same shell (then symmetrized)
     np.testing.assert_allclose(planar, read_obj(ff / "planar.obj").vertices, atol=1e-6)
     assert loads_toml((out / "design.toml").read_text())["input"]["formfound"] is True
+
+
+def test_parameter_reference_in_docs_is_current():
+    from pathlib import Path
+
+    from fabshell.cli import parameter_table
+
+    doc = (Path(__file__).parents[1] / "docs" / "parameters.md").read_text(encoding="utf-8")
+    start = doc.index("<!-- generated: fabshell.cli.parameter_table() -->\n")
+    body = doc[start:].split("\n", 1)[1].split("<!-- end generated -->")[0]
+    assert body == parameter_table(), "docs/parameters.md is stale: regenerate it"
