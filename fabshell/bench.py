@@ -365,11 +365,14 @@ def bench_run(
     quiet: bool = False,
     max_seconds=None,
     resume: bool = False,
+    json_path: str | None = None,
 ) -> int:
-    """``resume``: keep the rows of bench/out/run.json and run only the missing ones."""
+    """``resume``: keep the rows of the JSON file (bench/out/run.json) and run only the
+    missing ones; ``json_path``: another file for the rows (to run two benchmarks side by
+    side); the table is made from every row of the file."""
     cases = cases or RUN_CASES
     variants = variants or list(RUN_VARIANTS)
-    saved = Path("bench/out/run.json")
+    saved = Path(json_path or "bench/out/run.json")
     rows = json.loads(saved.read_text()) if resume and saved.is_file() else []
     done = {(r["case"], r["variant"]) for r in rows}
     for name in cases:
@@ -381,8 +384,8 @@ def bench_run(
             if not quiet:
                 print(f"bench run {name} ({v}) ...", file=sys.stderr, flush=True)
             rows.append(_child("run-one", name, v, str(max_seconds or "")))
-            Path("bench/out").mkdir(parents=True, exist_ok=True)
-            Path("bench/out/run.json").write_text(json.dumps(rows, indent=1))
+            saved.parent.mkdir(parents=True, exist_ok=True)
+            saved.write_text(json.dumps(rows, indent=1))
     body = format_run_table(rows)
     print(body)
     target = Path(md) if md else Path("docs/benchmarks.md")

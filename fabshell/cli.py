@@ -157,6 +157,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--resume", action="store_true", help="run: keep rows of bench/out/run.json, add missing"
     )
+    p.add_argument("--json", metavar="FILE", help="run: rows file (default bench/out/run.json)")
     p.add_argument("--variants", nargs="*", help="run: default cong3 cong10 paper (default: all)")
     p.add_argument("--max-seconds", type=float, help="run: time budget of each search")
     p.add_argument(
@@ -453,6 +454,7 @@ def cmd_bench(args) -> int:
             quiet=args.quiet,
             max_seconds=args.max_seconds,
             resume=args.resume,
+            json_path=args.json,
         )
     if args.what == "export":
         return bench_export(args.cases, args.md, quiet=args.quiet)

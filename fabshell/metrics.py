@@ -50,6 +50,23 @@ def face_planarity_of_solids(V: np.ndarray) -> np.ndarray:
     return np.abs(diagonal_distance(F)).reshape(len(V), 6).max(axis=1)
 
 
+def folded_solids(V: np.ndarray) -> np.ndarray:
+    """``(N,) bool``: solids with a face that is not a convex quad turning the right way.
+
+    Each of the six faces, in its outward order, must turn the same way as its
+    vector area at every corner (``(e_j x e_j+1) . a > 0``).  Large bevels on a
+    small panel fold the top face (its edges cross) or flip a side face; such a
+    solid has a positive divergence-theorem volume but is not a solid (OCCT's
+    checker rejects it).
+    """
+    F = V[:, HEXA_FACES]  # (N, 6, 4, 3)
+    e = np.roll(F, -1, axis=2) - F  # edge j: v_j -> v_j+1
+    a = np.cross(F[:, :, 2] - F[:, :, 0], F[:, :, 3] - F[:, :, 1])  # 2 x vector area
+    turn = np.einsum("nfjc,nfc->nfj", np.cross(e, np.roll(e, -1, axis=2)), a)
+    scale = np.einsum("nfc,nfc->nf", a, a)[..., None]
+    return np.any(turn <= 1e-9 * scale, axis=(1, 2))
+
+
 def contacts(mesh: QuadMesh) -> np.ndarray:
     """``(c, 4) int``: ``(face a, side a, face b, side b)`` for every interior edge once."""
     ef, es = mesh.edge_faces, mesh.edge_sides
@@ -125,11 +142,15 @@ class Metrics:
     area_ratio_min: float
     per_element_congruence_mm: np.ndarray
     per_cluster_volume_spread: np.ndarray
+    folded_solids: int = 0
 
     @property
     def degenerate(self) -> bool:
-        """Faces flipped away from the surface normal or shrunk below half their area."""
-        return not (self.orientation_rad.passed and self.area_ratio_min >= 0.5)
+        """Faces flipped away from the surface normal or shrunk below half their area,
+        or solids with a folded face (see :func:`folded_solids`)."""
+        return not (
+            self.orientation_rad.passed and self.area_ratio_min >= 0.5 and self.folded_solids == 0
+        )
 
     @property
     def feasible(self) -> bool:
@@ -168,6 +189,7 @@ class Metrics:
             "orientation_tolerance_rad": self.orientation_rad.tolerance,
             "area_ratio_min": self.area_ratio_min,
             "area_ratio_tolerance": 0.5,
+            "folded_solids": self.folded_solids,
             "pass": not self.degenerate,
         }
         return d
@@ -234,4 +256,5 @@ def measure(
         area_ratio_min=float(area_ratio.min()),
         per_element_congruence_mm=cong * 1e3,
         per_cluster_volume_spread=spread,
+        folded_solids=int(np.count_nonzero(folded_solids(V))),
     )

@@ -931,4 +931,34 @@ def minimax_bevels(p: CongruenceProblem, x: np.ndarray) -> tuple[np.ndarray, flo
     res = linprog(cost, A_ub=A, b_ub=b, bounds=bounds, method="highs")
     if not res.success:
         return None, float("inf")
-    return res.x[:nb].reshape(k, 4), float(res.x[-1] / 2)
+    t_star = float(res.x[-1])
+    # The minimax bevels are not unique: along a chain of contacts, +d on one set's
+    # slot and -d on the next leaves every sum beta_a + beta_b as it is, and the
+    # LP's vertex solution sits on the bounds (+-1 rad: sheared, even folded,
+    # solids).  Second stage: among the minimax solutions, the bevels nearest
+    # the bisectors (phi / 2 averaged over each slot's contacts), in the 1-norm.
+    ref = np.zeros(nb)
+    np.add.at(ref, p.beta_a, phi / 2)
+    np.add.at(ref, p.beta_b, phi / 2)
+    uses = np.bincount(np.r_[p.beta_a, p.beta_b], minlength=nb)
+    ref = np.where(uses > 0, ref / np.maximum(uses, 1), 0.0)
+    t1 = t_star * (1 + 1e-6) + 1e-9
+    eye = sp.identity(nb, format="csr")
+    zeros = sp.csr_matrix((c, nb))
+    # |phi - B beta| <= t1 ;  s >= beta - ref ;  s >= ref - beta
+    A2 = sp.vstack(
+        [
+            sp.hstack([-Bm, zeros]),
+            sp.hstack([Bm, zeros]),
+            sp.hstack([eye, -eye]),
+            sp.hstack([-eye, -eye]),
+        ]
+    ).tocsr()
+    b2 = np.r_[t1 - phi, t1 + phi, ref, -ref]
+    cost2 = np.r_[np.zeros(nb), np.ones(nb)]
+    res2 = linprog(
+        cost2, A_ub=A2, b_ub=b2, bounds=[(-1.0, 1.0)] * nb + [(0.0, None)] * nb, method="highs"
+    )
+    beta = res2.x[:nb] if res2.success else res.x[:nb]
+    dev = float(np.max(np.abs(phi - beta[p.beta_a] - beta[p.beta_b]))) / 2
+    return beta.reshape(k, 4), dev

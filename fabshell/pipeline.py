@@ -183,13 +183,22 @@ def run_shell(
     polish = {"algorithm": prob.opt.algorithm, "objective_before": f0}
     if prob.opt.max_evaluations > 0:
         res = optimize(prob, z0, progress)
-        m_new, _ = search.measure(res.vertices, a, res.bevels)
+        b_new = res.bevels
+        m_new, _ = search.measure(res.vertices, a, b_new)
+        if m_new.folded_solids and search.mode.value == "mold":
+            # bevels drifted along the null space of the facing sums: take the minimax
+            # bevels nearest the bisectors for the polished geometry instead
+            b_lp, _ = minimax_bevels(prob, res.vertices)
+            if b_lp is not None:
+                m_lp, _ = search.measure(res.vertices, a, b_lp)
+                if m_lp.folded_solids < m_new.folded_solids:
+                    m_new, b_new = m_lp, b_lp
         accepted = res.feasible and m_new.feasible
         polish.update(
             objective_after=res.objective, evaluations=res.nlopt_evaluations, accepted=accepted
         )
         if accepted:
-            x, bevels = res.vertices, res.bevels
+            x, bevels = res.vertices, b_new
     # the best bevels for the final geometry (largest facing deviation minimised)
     if search.mode.value == "mold":
         b_lp, dev = minimax_bevels(prob, x)

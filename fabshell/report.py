@@ -180,6 +180,14 @@ def binding_tolerance(man: dict) -> str:
     """Which tolerance stopped k from going lower: among the failed attempts below the
     final k, the tolerance the optimizer missed by the most, most often."""
     k = man["k"]
+    if not man["feasible"]:
+        failing = ", ".join(
+            f"{n} ({man['metrics'][n]['value']:.4g} > {man['metrics'][n]['tolerance']:g})"
+            if n in man["metrics"]
+            else n
+            for n in man["failing"]
+        )
+        return f"none could be met: at the best k found ({k}) these still fail: {failing}"
     fails = Counter()
     tried = 0
     for r in man["search"]:
@@ -234,8 +242,9 @@ def summary_markdown(man: dict, images: list[str]) -> str:
     if nd:
         lines.append(
             f"| faces keep orientation and area (normal within {nd['orientation_tolerance_rad']} rad; "
-            f"area >= {nd['area_ratio_tolerance']:.0%}) | {nd['orientation_max_rad']:.3f} rad, "
-            f"{nd['area_ratio_min']:.0%} | - | {'yes' if nd['pass'] else '**NO**'} |"
+            f"area >= {nd['area_ratio_tolerance']:.0%}), no folded solid | "
+            f"{nd['orientation_max_rad']:.3f} rad, {nd['area_ratio_min']:.0%}, "
+            f"{nd.get('folded_solids', 0)} folded | - | {'yes' if nd['pass'] else '**NO**'} |"
         )
     sym = man["symmetry"]
     lines += [
@@ -244,9 +253,13 @@ def summary_markdown(man: dict, images: list[str]) -> str:
         "",
         f"- Symmetry: g = {sym['g']} rotations among {sym['n_symmetries']} symmetries "
         f"({', '.join(sym['symmetries'])}); {sym['n_orbits']} orbits of faces, so k = N/g = "
-        f"{sym['n_orbits']} needs no optimization at all.",
+        f"{sym['n_orbits']} sets are exactly congruent without any optimization.",
         f"- {man['k_established']}.",
-        f"- The tolerance that kept k from being lower: {binding_tolerance(man)}.",
+        (
+            f"- The tolerance that kept k from being lower: {binding_tolerance(man)}."
+            if man["feasible"]
+            else f"- What failed: {binding_tolerance(man)}."
+        ),
         f"- {len(man['search'])} attempts recorded (see `search_curves.png`).",
         "",
         "## Molds and production batches",

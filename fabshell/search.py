@@ -38,7 +38,13 @@ from .geometry import face_areas
 from .mesh import QuadMesh
 from .metrics import Metrics, measure
 from .molds import MoldSet, build_molds
-from .optimize import CongruenceProblem, InternalTolerances, OptimizeOptions, optimize
+from .optimize import (
+    CongruenceProblem,
+    InternalTolerances,
+    OptimizeOptions,
+    minimax_bevels,
+    optimize,
+)
 from .params import RunParameters
 from .progress import call
 from .surface import DesignSurface
@@ -386,8 +392,18 @@ class MergeSearch:
         res = optimize(
             prob, z0, None if self.progress is None else (lambda m: self.progress(prefix + m))
         )
+        bevels = res.bevels
         try:
-            metrics, _ = self.measure(res.vertices, a, res.bevels)
+            metrics, _ = self.measure(res.vertices, a, bevels)
+            if metrics.folded_solids and self.mode is BevelMode.MOLD:
+                # the optimizer's bevels drifted along the null space of the facing
+                # sums (+d, -d along chains of contacts) and fold small elements:
+                # the minimax bevels nearest the bisectors give the same facing
+                b_lp, _ = minimax_bevels(prob, res.vertices)
+                if b_lp is not None:
+                    m_lp, _ = self.measure(res.vertices, a, b_lp)
+                    if m_lp.folded_solids < metrics.folded_solids:
+                        metrics, bevels = m_lp, b_lp
         except np.linalg.LinAlgError:  # the failed geometry has degenerate elements
             metrics = None
         ok = res.feasible and metrics is not None and metrics.feasible
@@ -416,7 +432,7 @@ class MergeSearch:
                 a.k, ok, metrics, time.perf_counter() - t, len(pairs), note + why, res.worst
             )
         if ok:
-            return SearchState(lab, perm, res.vertices, res.bevels), metrics, (prob, res, a)
+            return SearchState(lab, perm, res.vertices, bevels), metrics, (prob, res, a)
         return None, metrics, (prob, res, a)
 
     def implicated(
@@ -541,7 +557,15 @@ class MergeSearch:
         )
         a = self.assignment(st.orbit_label, st.orbit_perm)
         metrics, ms = self.measure(st.x, a, st.slot_bevels, chord=True)
-        if out_of_time:
+        if not metrics.feasible:
+            est = (
+                f"no k met every tolerance: even one set per symmetry orbit (k = N/g = "
+                f"{self.sym.n_orbits}, exactly congruent) fails {', '.join(metrics.failing())}"
+                if not self.records[0].feasible
+                else f"no k met every tolerance at the end (k = {st.k} fails "
+                f"{', '.join(metrics.failing())})"
+            )
+        elif out_of_time:
             est = (
                 f"time budget of {budget:.0f} s reached at k = {st.k} (feasible): k_min <= {st.k}; "
                 f"{n_final} of the {n_cand} candidate merges to k = {st.k - 1} were tried from the "

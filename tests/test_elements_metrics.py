@@ -138,3 +138,22 @@ def test_degenerate_faces_are_infeasible():
         0.1,
     )
     assert flipped.degenerate
+
+
+def test_folded_solid_is_caught_like_occt_does():
+    """Large bevels on a small panel fold the top face: a positive volume, but not a solid."""
+    from fabshell.elements import build_elements
+    from fabshell.errors import BRepError
+    from fabshell.export import make_solid
+    from fabshell.metrics import folded_solids, volumes
+
+    bottom = np.array([[[0, 0, 0], [0.3, 0, 0], [0.3, 0.3, 0], [0, 0.3, 0]]], float)
+    fine = build_elements(bottom, 0.1, np.full((1, 4), 0.1)).vertices
+    assert not folded_solids(fine).any()
+    make_solid(fine[0], "E0001")  # valid
+    # bevels of -1 rad (leaning inward) on two opposite sides: the top face turns inside out
+    folded = build_elements(bottom, 0.2, np.array([[-1.0, 0.0, -1.0, 0.0]])).vertices
+    assert volumes(folded)[0] != 0
+    assert folded_solids(folded).all()
+    with pytest.raises(BRepError, match="E0002"):
+        make_solid(folded[0], "E0002")

@@ -133,3 +133,22 @@ def test_nlopt_phase_keeps_feasibility():
     )
     res2 = optimize(p, res.z)
     assert res2.feasible and res2.objective <= res.objective + 1e-9
+
+
+def test_minimax_bevels_stay_near_the_bisectors():
+    """The minimax LP has a null space (+d, -d along chains of contacts); its answer
+    must be the one nearest the bisectors, never bevels driven to the bounds."""
+    from fabshell.metrics import folded_solids
+    from fabshell.molds import build_molds
+    from fabshell.optimize import _fold
+
+    for name, k in (("c2-48", 11), ("c1-384", 100)):
+        p = problem(name, k)
+        res = optimize(p)
+        b, dev = minimax_bevels(p, res.vertices)
+        phi = _fold(p, res.vertices, np.arange(len(p.pairs)))[0]
+        assert np.abs(b).max() <= np.abs(phi).max() + 1e-9, name
+        # the same minimax value as the LP's first stage allows
+        assert dev <= 0.035
+        ms = build_molds(p.mesh, res.vertices, p.assignment, b, 0.1, BevelMode.MOLD)
+        assert not folded_solids(ms.elements.vertices).any(), name
