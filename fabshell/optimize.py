@@ -901,13 +901,55 @@ def _nlopt_phase(p: CongruenceProblem, z0: np.ndarray, elapsed: float, progress=
     return best["z"], best["n"], status
 
 
-def minimax_bevels(p: CongruenceProblem, x: np.ndarray) -> tuple[np.ndarray, float]:
+def _fold_guard_rows(p: CongruenceProblem, x: np.ndarray, thickness_m: float, keep: float):
+    """Linear rows ``G beta <= h`` that keep every top edge of every element pointing the
+    way its bottom edge does, at least ``keep`` of its length.
+
+    The top face of an element is its bottom face moved by tau along the normal with
+    edge i offset outward by ``delta_i = tau tan(beta_i)``, so the signed length of top
+    edge j along bottom edge j is exactly linear in ``delta``: ``s_j = L_j + A_ji delta_i``.
+    With ``tan(beta) ~ beta`` (|beta| well below 1 rad here), ``s_j >= keep L_j`` is
+    ``-tau A_ji beta_slot(i) <= (1 - keep) L_j``.  Returns ``(G (4N, 4k) csr, h (4N,))``.
+    """
+    from .elements import build_elements
+
+    P = x[p.faces]
+    N = len(P)
+    d0 = 1e-3  # metres of offset; the top is linear in it, so any size gives A exactly
+
+    def signed_top(bev):
+        el = build_elements(P, thickness_m, bev)
+        u = np.roll(el.bottom, -1, axis=1) - el.bottom
+        L = np.linalg.norm(u, axis=2)
+        u = u / L[..., None]
+        return np.einsum("njc,njc->nj", np.roll(el.top, -1, axis=1) - el.top, u), L
+
+    s0, L = signed_top(np.zeros((N, 4)))
+    A = np.empty((N, 4, 4))  # A[f, j, i] = d s_j / d delta_i
+    for i in range(4):
+        bev = np.zeros((N, 4))
+        bev[:, i] = np.arctan(d0 / thickness_m)
+        A[:, :, i] = (signed_top(bev)[0] - s0) / d0
+    slot = p.assignment.side_slot()  # (N, 4) slot of each face side
+    cols = (p.labels[:, None] * 4 + slot)[:, None, :].repeat(4, axis=1)  # (N, 4 j, 4 i)
+    rows = np.arange(4 * N).reshape(N, 4)[:, :, None].repeat(4, axis=2)
+    G = sp.csr_matrix(
+        ((-thickness_m * A).ravel(), (rows.ravel(), cols.ravel())), shape=(4 * N, 4 * p.k)
+    )
+    h = (s0 - keep * L).ravel()  # s0 = L for the parallel top plane
+    return G, h
+
+
+def minimax_bevels(
+    p: CongruenceProblem, x: np.ndarray, thickness_m: float | None = None, keep: float = 0.3
+) -> tuple[np.ndarray, float]:
     """Cluster slot bevels that minimise the largest facing residual for the geometry ``x``.
 
     A small linear program (HiGHS): minimise ``t`` subject to
-    ``|phi_e - beta_a - beta_b| <= t`` over every contact.  Returns the ``(k, 4)``
-    bevels and the largest facing deviation ``t / 2`` (radians).  Only for
-    ``mold`` bevels.
+    ``|phi_e - beta_a - beta_b| <= t`` over every contact; with ``thickness_m``,
+    also no element's top edge shorter than ``keep`` of its bottom edge (no folded
+    solids, :func:`_fold_guard_rows`).  Returns the ``(k, 4)`` bevels and the
+    largest facing deviation ``t / 2`` (radians).  Only for ``mold`` bevels.
     """
     from scipy.optimize import linprog
 
@@ -922,9 +964,19 @@ def minimax_bevels(p: CongruenceProblem, x: np.ndarray) -> tuple[np.ndarray, flo
     cols = np.r_[p.beta_a, p.beta_b]
     Bm = sp.csr_matrix((np.ones(2 * c), (rows, cols)), shape=(c, nb))
     ones = sp.csr_matrix(np.ones((c, 1)))
+    if thickness_m is not None:
+        G, h = _fold_guard_rows(p, x, thickness_m, keep)
+    else:
+        G, h = sp.csr_matrix((0, nb)), np.zeros(0)
     # phi - B beta <= t  ->  -B beta - t <= -phi ;  B beta - phi <= t  ->  B beta - t <= phi
-    A = sp.vstack([sp.hstack([-Bm, -ones]), sp.hstack([Bm, -ones])]).tocsr()
-    b = np.r_[-phi, phi]
+    A = sp.vstack(
+        [
+            sp.hstack([-Bm, -ones]),
+            sp.hstack([Bm, -ones]),
+            sp.hstack([G, sp.csr_matrix((G.shape[0], 1))]),
+        ]
+    ).tocsr()
+    b = np.r_[-phi, phi, h]
     cost = np.zeros(nb + 1)
     cost[-1] = 1.0
     bounds = [(-1.0, 1.0)] * nb + [(0.0, None)]
@@ -945,16 +997,17 @@ def minimax_bevels(p: CongruenceProblem, x: np.ndarray) -> tuple[np.ndarray, flo
     t1 = t_star * (1 + 1e-6) + 1e-9
     eye = sp.identity(nb, format="csr")
     zeros = sp.csr_matrix((c, nb))
-    # |phi - B beta| <= t1 ;  s >= beta - ref ;  s >= ref - beta
+    # |phi - B beta| <= t1 ;  s >= beta - ref ;  s >= ref - beta ; fold guard
     A2 = sp.vstack(
         [
             sp.hstack([-Bm, zeros]),
             sp.hstack([Bm, zeros]),
             sp.hstack([eye, -eye]),
             sp.hstack([-eye, -eye]),
+            sp.hstack([G, sp.csr_matrix(G.shape)]),
         ]
     ).tocsr()
-    b2 = np.r_[t1 - phi, t1 + phi, ref, -ref]
+    b2 = np.r_[t1 - phi, t1 + phi, ref, -ref, h]
     cost2 = np.r_[np.zeros(nb), np.ones(nb)]
     res2 = linprog(
         cost2, A_ub=A2, b_ub=b2, bounds=[(-1.0, 1.0)] * nb + [(0.0, None)] * nb, method="highs"

@@ -188,7 +188,7 @@ def run_shell(
         if m_new.folded_solids and search.mode.value == "mold":
             # bevels drifted along the null space of the facing sums: take the minimax
             # bevels nearest the bisectors for the polished geometry instead
-            b_lp, _ = minimax_bevels(prob, res.vertices)
+            b_lp, _ = minimax_bevels(prob, res.vertices, params.thickness_m)
             if b_lp is not None:
                 m_lp, _ = search.measure(res.vertices, a, b_lp)
                 if m_lp.folded_solids < m_new.folded_solids:
@@ -201,7 +201,7 @@ def run_shell(
             x, bevels = res.vertices, b_new
     # the best bevels for the final geometry (largest facing deviation minimised)
     if search.mode.value == "mold":
-        b_lp, dev = minimax_bevels(prob, x)
+        b_lp, dev = minimax_bevels(prob, x, params.thickness_m)
         m_old, _ = search.measure(x, a, bevels)
         if b_lp is not None and dev <= m_old.facing_deviation_rad.value:
             m_lp, _ = search.measure(x, a, b_lp)

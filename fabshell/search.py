@@ -399,7 +399,7 @@ class MergeSearch:
                 # the optimizer's bevels drifted along the null space of the facing
                 # sums (+d, -d along chains of contacts) and fold small elements:
                 # the minimax bevels nearest the bisectors give the same facing
-                b_lp, _ = minimax_bevels(prob, res.vertices)
+                b_lp, _ = minimax_bevels(prob, res.vertices, self.params.thickness_m)
                 if b_lp is not None:
                     m_lp, _ = self.measure(res.vertices, a, b_lp)
                     if m_lp.folded_solids < metrics.folded_solids:
@@ -473,7 +473,14 @@ class MergeSearch:
         st0 = SearchState(lab, perm, self.mesh.vertices.copy(), np.zeros((n, 4)))
         prob = self._problem(a, st0, lab)
         z = prob.initial_z()
-        return SearchState(lab, perm, self.mesh.vertices.copy(), prob.slot_bevels(z).copy())
+        bevels = prob.slot_bevels(z).copy()  # the bisectors: facing 0 on exact orbits
+        if self.mode is BevelMode.MOLD:
+            m0, _ = self.measure(self.mesh.vertices, a, bevels)
+            if m0.folded_solids:  # a short edge between inward-leaning sides folds a top
+                b_lp, _ = minimax_bevels(prob, self.mesh.vertices, self.params.thickness_m)
+                if b_lp is not None:
+                    bevels = b_lp
+        return SearchState(lab, perm, self.mesh.vertices.copy(), bevels)
 
     def run(self, max_seconds: float | None = None) -> SearchResult:
         budget = self.params.max_seconds if max_seconds is None else max_seconds

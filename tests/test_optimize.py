@@ -119,7 +119,7 @@ def test_one_merge_is_optimized_to_feasibility():
     assert res.feasible
     assert all(v <= 1.0 for v in res.worst.values())
     # the minimax bevels never do worse than the optimizer's own
-    b, dev = minimax_bevels(p, res.vertices)
+    b, dev = minimax_bevels(p, res.vertices, 0.1)
     assert dev <= 0.035
 
 
@@ -145,10 +145,34 @@ def test_minimax_bevels_stay_near_the_bisectors():
     for name, k in (("c2-48", 11), ("c1-384", 100)):
         p = problem(name, k)
         res = optimize(p)
-        b, dev = minimax_bevels(p, res.vertices)
+        b, dev = minimax_bevels(p, res.vertices, 0.1)
         phi = _fold(p, res.vertices, np.arange(len(p.pairs)))[0]
         assert np.abs(b).max() <= np.abs(phi).max() + 1e-9, name
         # the same minimax value as the LP's first stage allows
         assert dev <= 0.035
         ms = build_molds(p.mesh, res.vertices, p.assignment, b, 0.1, BevelMode.MOLD)
         assert not folded_solids(ms.elements.vertices).any(), name
+
+
+def test_fold_guard_keeps_the_orbit_start_valid():
+    """c1-512 has a planarized face with a 0.13 m edge between inward-leaning sides:
+    its bisector bevels fold the top face (OCCT rejects the solid).  The search's
+    start must use bevels that fold nothing and still meet the facing tolerance."""
+    from fabshell.metrics import folded_solids
+    from fabshell.params import RunParameters
+    from fabshell.search import MergeSearch
+
+    m, sym, ds = shell("c1-512")
+    s = MergeSearch(m, ds, sym, RunParameters())
+    st0 = s.initial_state()
+    a = s.assignment(st0.orbit_label, st0.orbit_perm)
+    met, ms = s.measure(st0.x, a, st0.slot_bevels)
+    assert met.folded_solids == 0 and not folded_solids(ms.elements.vertices).any()
+    assert met.feasible, met.failing()
+    # the bisector bevels alone would fold elements here (the reason for the guard)
+    from fabshell.search import SearchState
+
+    bare = SearchState(st0.orbit_label, st0.orbit_perm, st0.x, np.zeros_like(st0.slot_bevels))
+    prob = s._problem(a, bare, st0.orbit_label)
+    bis, _ = s.measure(st0.x, a, prob.slot_bevels(prob.initial_z()))
+    assert bis.folded_solids > 0
