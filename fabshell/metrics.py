@@ -51,20 +51,32 @@ def face_planarity_of_solids(V: np.ndarray) -> np.ndarray:
 
 
 def folded_solids(V: np.ndarray) -> np.ndarray:
-    """``(N,) bool``: solids with a face that is not a convex quad turning the right way.
+    """``(N,) bool``: solids with a self-intersecting or inside-out face.
 
-    Each of the six faces, in its outward order, must turn the same way as its
-    vector area at every corner (``(e_j x e_j+1) . a > 0``).  Large bevels on a
-    small panel fold the top face (its edges cross) or flip a side face; such a
-    solid has a positive divergence-theorem volume but is not a solid (OCCT's
-    checker rejects it).
+    A face (in its outward vertex order) is self-intersecting -- a bow-tie --
+    when two or more of its corners turn against its vector area
+    (``(e_j x e_j+1) . a <= 0``); one such corner is a simple non-convex quad,
+    which is a valid face.  It is inside out when its vector area points into the
+    solid (judged against the element's normal, not its centroid, which a
+    non-convex element can put on the wrong side).  Large bevels on a panel with a short edge make the top edge turn
+    round: the side face through it becomes a bow-tie and the top face may turn
+    inside out.  Such a solid can still have a positive divergence-theorem
+    volume, but OCCT's checker rejects it.
     """
     F = V[:, HEXA_FACES]  # (N, 6, 4, 3)
     e = np.roll(F, -1, axis=2) - F  # edge j: v_j -> v_j+1
     a = np.cross(F[:, :, 2] - F[:, :, 0], F[:, :, 3] - F[:, :, 1])  # 2 x vector area
     turn = np.einsum("nfjc,nfc->nfj", np.cross(e, np.roll(e, -1, axis=2)), a)
     scale = np.einsum("nfc,nfc->nf", a, a)[..., None]
-    return np.any(turn <= 1e-9 * scale, axis=(1, 2))
+    bow_tie = np.sum(turn <= 1e-9 * scale, axis=2) >= 2
+    # the direction each face must face: -n (bottom), +n (top), and for side j the
+    # outward in-plane normal of bottom edge j, t_j x n (bevels stay below 90 degrees)
+    b = V[:, :4]
+    n = np.cross(b[:, 2] - b[:, 0], b[:, 3] - b[:, 1])
+    t = np.roll(b, -1, axis=1) - b
+    want = np.concatenate([-n[:, None], n[:, None], np.cross(t, n[:, None, :])], axis=1)
+    inside_out = np.einsum("nfc,nfc->nf", a, want) <= 0
+    return np.any(bow_tie | inside_out, axis=1)
 
 
 def contacts(mesh: QuadMesh) -> np.ndarray:

@@ -157,3 +157,28 @@ def test_folded_solid_is_caught_like_occt_does():
     assert folded_solids(folded).all()
     with pytest.raises(BRepError, match="E0002"):
         make_solid(folded[0], "E0002")
+
+
+def test_folded_solids_agree_with_occt_on_random_elements():
+    """The NumPy test of folded solids says exactly what OCCT's checker says, on random
+    panels (some non-convex, some with short edges) with random bevels up to 1 rad."""
+    from fabshell.errors import BRepError
+    from fabshell.export import make_solid
+    from fabshell.metrics import folded_solids
+
+    rng = np.random.default_rng(7)
+    n = 250
+    square = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
+    jitter = np.concatenate([rng.normal(scale=0.25, size=(n, 4, 2)), np.zeros((n, 4, 1))], axis=2)
+    P = (square + jitter) * rng.uniform(0.2, 1.0, size=(n, 1, 1))
+    bevels = rng.uniform(-1, 1, size=(n, 4)) * rng.choice([0.2, 1.0], size=(n, 1))
+    V = build_elements(P, 0.1, bevels).vertices
+    folded = folded_solids(V)
+    invalid = np.zeros(n, bool)
+    for i in range(n):
+        try:
+            make_solid(V[i], f"E{i:04d}")
+        except BRepError:
+            invalid[i] = True
+    assert 5 <= invalid.sum() < n // 2  # the sample holds both kinds
+    np.testing.assert_array_equal(folded, invalid)
