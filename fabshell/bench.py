@@ -479,7 +479,7 @@ def format_run_table(rows: list[dict]) -> str:
 OPTIMIZER_ALGORITHMS = ["LD_MMA", "LD_CCSAQ", "LD_SLSQP"]
 
 
-def optimizer_one(name: str = "c2-768", merge_fraction: str = "0.125", seconds: str = "60") -> dict:
+def optimizer_one(name: str = "c2-768", merge_fraction: str = "0.05", seconds: str = "60") -> dict:
     """The nlopt algorithms against fabshell's least squares on one merge step of ``name``.
 
     A. Feasibility: merge the nearest disjoint pairs of symmetry-orbit sets

@@ -37,10 +37,11 @@ vertex would cost a dense m x n Jacobian):
 
 :func:`optimize` runs two phases: a sparse Levenberg-Marquardt on the
 tolerance-scaled residuals of the same quantities finds a feasible point
-fast when there is one (measured: nlopt's MMA, CCSAQ and SLSQP from the
-planar mesh did not reach one for c2-48 at k = 10 in 1,000 evaluations;
-see ``docs/optimizer.md``), then nlopt minimises ``F_t`` under the
-constraints from there.  Every gradient is analytic and checked against
+fast when there is one (measured on a c2-768 merge step: 4 iterations,
+0.1 s; nlopt's MMA and CCSAQ alone still missed the congruence tolerance by
+a factor of 9 after 1,000 evaluations, and SLSQP managed 2 evaluations in
+114 s; see ``docs/optimizer.md``), then nlopt (MMA) minimises ``F_t`` under
+the constraints from there.  Every gradient is analytic and checked against
 finite differences in the tests.  Feasibility of a result is decided by
 :mod:`fabshell.metrics` on the solids, not here.
 """
