@@ -166,17 +166,7 @@ def bench_formfind(cases=None, md: str | None = None, quiet: bool = False) -> in
     return 0
 
 
-RUN_CASES = [
-    "c1-912",
-    "c1-512",
-    "c1-384",
-    "c1-768",
-    "c2-48",
-    "c2-192",
-    "c2-768",
-    "c2-3072",
-    "c2-12288",
-]
+RUN_CASES = [c for c in FORMFIND_CASES if c != "c2-49152"]  # the eight + level 4
 RUN_VARIANTS = {
     "default": {},
     "cong3": {"tol_congruence_mm": 3.0},
@@ -276,6 +266,7 @@ def export_one(name: str) -> dict:
     from .export import write_brep
     from .inspect import inspect_package
     from .manifest import load_manifest
+    from .outputs import write_json
 
     folder = PACKAGES / name
     if not (folder / "manifest.json").is_file():  # no run benchmark yet: a short run makes one
@@ -285,14 +276,11 @@ def export_one(name: str) -> dict:
 
         _write_bench_package(name, run_shell(load_case(name), RunParameters(max_seconds=30.0)))
     man = load_manifest(folder)
-    for sub in ("molds",):
-        shutil.rmtree(folder / sub, ignore_errors=True)
+    shutil.rmtree(folder / "molds", ignore_errors=True)
     t = time.perf_counter()
     files = write_brep(folder, man)
     export_s = time.perf_counter() - t
     man["files"] = files
-    from .outputs import write_json
-
     write_json(folder / "manifest.json", man)
     t = time.perf_counter()
     ins = inspect_package(folder)
@@ -321,7 +309,7 @@ def export_one(name: str) -> dict:
     }
 
 
-EXPORT_CASES = ["c1-912", "c1-512", "c1-384", "c1-768", "c2-48", "c2-192", "c2-768", "c2-3072"]
+EXPORT_CASES = RUN_CASES[:-1]  # the eight cases
 
 
 def bench_export(cases=None, md: str | None = None, quiet: bool = False) -> int:

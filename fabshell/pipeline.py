@@ -183,16 +183,7 @@ def run_shell(
     polish = {"algorithm": prob.opt.algorithm, "objective_before": f0}
     if prob.opt.max_evaluations > 0:
         res = optimize(prob, z0, progress)
-        b_new = res.bevels
-        m_new, _ = search.measure(res.vertices, a, b_new)
-        if m_new.folded_solids and search.mode.value == "mold":
-            # bevels drifted along the null space of the facing sums: take the minimax
-            # bevels nearest the bisectors for the polished geometry instead
-            b_lp, _ = minimax_bevels(prob, res.vertices, params.thickness_m)
-            if b_lp is not None:
-                m_lp, _ = search.measure(res.vertices, a, b_lp)
-                if m_lp.folded_solids < m_new.folded_solids:
-                    m_new, b_new = m_lp, b_lp
+        m_new, b_new = search.measure_unfolded(prob, res.vertices, a, res.bevels)
         accepted = res.feasible and m_new.feasible
         polish.update(
             objective_after=res.objective, evaluations=res.nlopt_evaluations, accepted=accepted

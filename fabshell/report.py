@@ -37,6 +37,12 @@ def _plt():
     return plt
 
 
+def _save(plt, fig, path: Path) -> None:
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
 def _colour_map(man: dict) -> dict[str, tuple]:
     cols = cluster_colours(len(man["clusters"]))
     return {c["id"]: cols[i] for i, c in enumerate(man["clusters"])}
@@ -69,9 +75,7 @@ def plot_clusters_top(man: dict, path: Path) -> None:
     ax.set_title(
         f"{man['case']}: {man['N']} elements from {man['k']} molds (top view, colour = mold)"
     )
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    _save(plt, fig, path)
 
 
 SEARCH_METRICS = [
@@ -110,9 +114,7 @@ def plot_search_curves(man: dict, path: Path) -> None:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     fig.suptitle(f"{man['case']}: every k the search tried")
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    _save(plt, fig, path)
 
 
 def plot_set_sizes(man: dict, path: Path) -> None:
@@ -128,9 +130,7 @@ def plot_set_sizes(man: dict, path: Path) -> None:
     ax.set_xlabel("mold")
     ax.set_ylabel("elements cast from it")
     ax.set_title(f"{man['case']}: set sizes (largest {max(counts)}, smallest {min(counts)})")
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    _save(plt, fig, path)
 
 
 def plot_view_3d(man: dict, path: Path) -> None:
@@ -161,9 +161,7 @@ def plot_view_3d(man: dict, path: Path) -> None:
     ax.set_ylabel("y, m")
     ax.set_zlabel("z, m")
     ax.set_title(f"{man['case']}: elements (top faces), colour = mold")
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    _save(plt, fig, path)
 
 
 _METRIC_OF = {

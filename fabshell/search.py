@@ -223,6 +223,25 @@ class MergeSearch:
         )
         return m, ms
 
+    def measure_unfolded(
+        self, prob: CongruenceProblem, x: np.ndarray, a: Assignment, slot_bevels: np.ndarray
+    ) -> tuple[Metrics, np.ndarray]:
+        """Metrics of ``x`` with ``slot_bevels``, and the bevels to keep.
+
+        Optimized bevels can drift along the null space of the facing sums (+d, -d
+        along chains of contacts) and fold small elements; then the minimax bevels
+        nearest the bisectors (same facing, fold-guarded) replace them if they fold
+        fewer solids.
+        """
+        metrics, _ = self.measure(x, a, slot_bevels)
+        if metrics.folded_solids and self.mode is BevelMode.MOLD:
+            b_lp, _ = minimax_bevels(prob, x, self.params.thickness_m)
+            if b_lp is not None:
+                m_lp, _ = self.measure(x, a, b_lp)
+                if m_lp.folded_solids < metrics.folded_solids:
+                    return m_lp, b_lp
+        return metrics, slot_bevels
+
     def _problem(
         self, a: Assignment, st: SearchState, lab: np.ndarray, merged_sets=None
     ) -> CongruenceProblem:
@@ -394,16 +413,7 @@ class MergeSearch:
         )
         bevels = res.bevels
         try:
-            metrics, _ = self.measure(res.vertices, a, bevels)
-            if metrics.folded_solids and self.mode is BevelMode.MOLD:
-                # the optimizer's bevels drifted along the null space of the facing
-                # sums (+d, -d along chains of contacts) and fold small elements:
-                # the minimax bevels nearest the bisectors give the same facing
-                b_lp, _ = minimax_bevels(prob, res.vertices, self.params.thickness_m)
-                if b_lp is not None:
-                    m_lp, _ = self.measure(res.vertices, a, b_lp)
-                    if m_lp.folded_solids < metrics.folded_solids:
-                        metrics, bevels = m_lp, b_lp
+            metrics, bevels = self.measure_unfolded(prob, res.vertices, a, bevels)
         except np.linalg.LinAlgError:  # the failed geometry has degenerate elements
             metrics = None
         ok = res.feasible and metrics is not None and metrics.feasible
