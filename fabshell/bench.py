@@ -173,6 +173,9 @@ RUN_VARIANTS = {
     "cong10": {"tol_congruence_mm": 10.0},
     "paper": {"criteria": "paper"},
 }
+# each looser variant starts from the package of the stricter one before it
+# (`fabshell run --start-from`): what meets 1 mm meets 3 mm, so k cannot rise
+WARM_FROM = {"cong3": "default", "cong10": "cong3", "paper": "cong10"}
 
 
 def run_one(name: str, variant: str, max_seconds: str = "") -> dict:
@@ -187,8 +190,15 @@ def run_one(name: str, variant: str, max_seconds: str = "") -> dict:
         kw["max_seconds"] = float(max_seconds)
     params = RunParameters(**kw)
     shell = load_case(name)
+    start = None
+    prev = WARM_FROM.get(variant)
+    if prev and (_package_folder(name, prev) / "manifest.json").is_file():
+        from .manifest import load_manifest, warm_start_from_manifest
+
+        folder = _package_folder(name, prev)
+        start = warm_start_from_manifest(load_manifest(folder), f"the {prev} run (k from {folder})")
     t = time.perf_counter()
-    r = run_shell(shell, params)
+    r = run_shell(shell, params, start=start)
     total = time.perf_counter() - t
     m = r.metrics
     sizes = np.bincount(r.search.assignment.labels)
@@ -205,10 +215,8 @@ def run_one(name: str, variant: str, max_seconds: str = "") -> dict:
         ts = [t for kk, t in first.items() if kk <= limit]
         return min(ts) if ts else None
 
-    if variant == "default":  # kept for `fabshell bench export`
-        _write_bench_package(name, r)
-    if variant == "default":  # kept for `fabshell bench export`
-        _write_bench_package(name, r)
+    # kept for `fabshell bench export` (default) and as the next variant's warm start
+    _write_bench_package(_package_folder(name, variant), r)
     case = get_case(name)
     return {
         "case": name,
@@ -218,6 +226,7 @@ def run_one(name: str, variant: str, max_seconds: str = "") -> dict:
         "orbits": r.symmetry.n_orbits,
         "l_avg_m": r.stage.relaxed.mesh.mean_edge_length(),
         "k": r.search.k,
+        "warm_start": r.search.extra.get("warm_start"),
         "feasible": m.feasible,
         "established": r.search.established,
         "volume_spread": m.volume_spread.value,
@@ -245,13 +254,16 @@ def run_one(name: str, variant: str, max_seconds: str = "") -> dict:
 PACKAGES = Path("bench/out/pkg")
 
 
-def _write_bench_package(name: str, r) -> Path:
+def _package_folder(name: str, variant: str = "default") -> Path:
+    return PACKAGES / (name if variant == "default" else f"{name}-{variant}")
+
+
+def _write_bench_package(folder: Path, r) -> Path:
     """The package of a run without B-rep files (manifest, meshes, report) under bench/out/pkg."""
     import shutil
 
     from .package import write_package
 
-    folder = PACKAGES / name
     if folder.exists():
         shutil.rmtree(folder)
     folder.mkdir(parents=True)
@@ -274,7 +286,7 @@ def export_one(name: str) -> dict:
         from .params import RunParameters
         from .pipeline import run_shell
 
-        _write_bench_package(name, run_shell(load_case(name), RunParameters(max_seconds=30.0)))
+        _write_bench_package(folder, run_shell(load_case(name), RunParameters(max_seconds=30.0)))
     man = load_manifest(folder)
     shutil.rmtree(folder / "molds", ignore_errors=True)
     t = time.perf_counter()
@@ -424,11 +436,14 @@ def format_run_table(rows: list[dict]) -> str:
         "### k against the congruence tolerance, and in the paper's terms",
         "",
         "Paper's terms: only volume spread <= 0.005, facing <= 0.035 rad and surface deviation <= 0.05 m "
-        "are required; congruence and planarity are reported, not required.",
+        "are required; congruence and planarity are reported, not required. Each looser run "
+        "starts from the package of the stricter one before it (1 mm -> 3 mm -> 10 mm -> paper's "
+        "terms, `fabshell run --start-from`), which meets its tolerances, so k cannot rise along a "
+        "row; each run then has its own time budget (search seconds in the last column).",
         "",
         "| case | N/g | k at 1 mm | k at 3 mm | k at 10 mm | k, paper's terms | paper's k | "
-        "congruence mm / planarity mm in paper's terms |",
-        "|---|---:|---:|---:|---:|---:|---:|---|",
+        "congruence mm / planarity mm in paper's terms | search s (1 / 3 / 10 mm / paper's) |",
+        "|---|---:|---:|---:|---:|---:|---:|---|---|",
     ]
     for c in cases:
         r1 = by.get((c, "default"))
@@ -441,8 +456,10 @@ def format_run_table(rows: list[dict]) -> str:
             return "-" if r is None else str(r["k"]) + ("" if r["feasible"] else " (infeasible)")
 
         extra = "-" if rp is None else f"{rp['congruence_mm']:.1f} / {rp['planarity_mm']:.2f}"
+        secs = " / ".join("-" if r is None else f"{r['search_s']:.0f}" for r in (r1, r3, r10, rp))
         lines.append(
-            f"| {c} | {r1['orbits']} | {kk(r1)} | {kk(r3)} | {kk(r10)} | {kk(rp)} | {pk} | {extra} |"
+            f"| {c} | {r1['orbits']} | {kk(r1)} | {kk(r3)} | {kk(r10)} | {kk(rp)} | {pk} | {extra} "
+            f"| {secs} |"
         )
     lines += ["", "How each k_min was established (default tolerances):", ""]
     for c in cases:

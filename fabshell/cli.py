@@ -117,6 +117,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FILE.toml",
         help="a design file (fabshell init); options given here win",
     )
+    p.add_argument(
+        "--start-from",
+        metavar="PACKAGE",
+        help="start the k search from this package's sets and geometry (a run of the same "
+        "shell at stricter tolerances): k never ends above its k",
+    )
     _add_run_args(p)
     p.add_argument("--out", metavar="DIR", help="package folder (default exports/<name>)")
     p.add_argument("--force", action="store_true", help="replace an existing package")
@@ -229,7 +235,7 @@ def _formfind_options(args, shell, cfg: dict | None = None):
     )
 
 
-def effective_config(shell, ff, params, out: Path, brep: bool) -> dict:
+def effective_config(shell, ff, params, out: Path, brep: bool, start_from=None) -> dict:
     """The design file that re-runs this package exactly."""
     from .config import RUN_SECTIONS
 
@@ -246,6 +252,8 @@ def effective_config(shell, ff, params, out: Path, brep: bool) -> dict:
             supports=supports,
             formfound=bool(src.get("formfound")),
         )
+    if start_from:
+        inp["start_from"] = str(Path(start_from).resolve())
     values = params.to_dict()
     doc = {
         "input": inp,
@@ -338,9 +346,19 @@ def cmd_run(args) -> int:
     out = Path(_pick(args.out, cfg, "output", "out", None) or Path("exports") / shell.name)
     brep = False if args.no_brep else bool(out_cfg.get("brep", True))
     check_writable(out, args.force)
+    start_from = _pick(args.start_from, cfg, "input", "start_from", None)
+    start = None
+    if start_from:
+        from .errors import InspectionError
+        from .manifest import load_manifest, warm_start_from_manifest
+
+        try:
+            start = warm_start_from_manifest(load_manifest(start_from), str(start_from))
+        except InspectionError as exc:
+            raise InputError(f"--start-from: {exc}") from exc
     progress = Progress(enabled=False if args.quiet else None)
-    result = run_shell(shell, params, ff, progress)
-    effective = effective_config(shell, ff, params, out, brep)
+    result = run_shell(shell, params, ff, progress, start=start)
+    effective = effective_config(shell, ff, params, out, brep, start_from)
     with staged_directory(out, args.force) as tmp:
         manifest = write_package(
             tmp, result, progress.text(), brep=brep, progress=progress, effective=effective

@@ -35,6 +35,10 @@ INPUT_KEYS = {
     ),
     "level": (0, "extra subdivision levels"),
     "formfound": (False, "the mesh is already form-found (3D): start at planarization"),
+    "start_from": (
+        None,
+        "a package of the same shell (e.g. at stricter tolerances) the k search starts from",
+    ),
 }
 FORMFIND_KEYS = {
     "rise_m": (
@@ -105,8 +109,9 @@ def read_config(path: str | Path) -> dict:
 def _resolve_paths(doc: dict, base: Path) -> None:
     """Paths in a design file are relative to the file's folder (like pyproject.toml's)."""
     inp = doc.get("input", {})
-    if "mesh" in inp:
-        inp["mesh"] = str(base / inp["mesh"])
+    for key in ("mesh", "start_from"):
+        if key in inp and isinstance(inp[key], str):
+            inp[key] = str(base / inp[key])
     if "supports" in inp:
         inp["supports"] = [
             str(base / r) if r.lower().endswith(".json") else r for r in inp["supports"]
@@ -143,6 +148,10 @@ def _check_input_types(inp: dict, ff: dict, out: dict, path) -> None:
         )
     if "formfound" in inp:
         need(isinstance(inp["formfound"], bool), "formfound", inp["formfound"], "true or false")
+    if "start_from" in inp:
+        need(
+            isinstance(inp["start_from"], str), "start_from", inp["start_from"], "a package folder"
+        )
     if "solver" in ff:
         need(ff["solver"] in ("newton", "dr"), "solver", ff["solver"], "use newton or dr")
     for key in ("rise_m", "rest_length_factor", "stiffness"):
@@ -184,7 +193,7 @@ def template() -> str:
         "# fabshell design file: every parameter of `fabshell run`, with its default.",
         "# Run it with:  fabshell run --config design.toml   (command-line options win).",
         "# Units: metres, radians, millimetres where the name says _mm.",
-        "# Paths (mesh, supports files, out) are relative to this file's folder.",
+        "# Paths (mesh, supports files, start_from, out) are relative to this file's folder.",
         "",
     ]
     for section in SECTIONS:
@@ -202,6 +211,7 @@ def template() -> str:
                     "supports": '["boundary"]',
                     "rise_m": "5.0",
                     "out": '"exports/my-shell"',
+                    "start_from": '"exports/my-shell-1mm"',
                 }
                 lines.append(f"# {key} = {example.get(key, '...')}")
             else:

@@ -169,3 +169,24 @@ def load_manifest(path: str | Path) -> dict:
         if key not in doc:
             raise InspectionError(f"{path}: the manifest has no {key!r}")
     return doc
+
+
+def warm_start_from_manifest(doc: dict, source: str):
+    """A package's answer as a :class:`~fabshell.search.WarmStart` (sets, vertex order of
+    every element in its mold, vertices, mold bevels), for a search to start from."""
+    from .search import WarmStart
+
+    try:
+        index = {c["id"]: i for i, c in enumerate(doc["clusters"])}
+        elements = sorted(doc["elements"], key=lambda e: e["face"])
+        labels = np.array([index[e["cluster"]] for e in elements], np.int64)
+        perm = np.array([e["mold_vertex_of"] for e in elements], np.int64)
+        bevels = np.array([c["bevels_rad"] for c in doc["clusters"]], float)
+        mesh = doc["optimized_mesh"]
+        vertices = np.array(mesh["vertices"], float)
+        faces = np.array(mesh["faces"], np.int64)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InspectionError(f"{source}: the manifest cannot start a search ({exc})") from exc
+    if perm.shape != (len(elements), 4) or bevels.shape != (len(doc["clusters"]), 4):
+        raise InspectionError(f"{source}: mold_vertex_of or bevels_rad are not 4 per element/mold")
+    return WarmStart(labels, perm, vertices, bevels, source, faces)

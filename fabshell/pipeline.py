@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import InputError
 from .formfind import FormFindOptions, FormFindResult, form_find, form_find_levels
 from .geometry import diagonal_distance
 from .inputs import ShellInput
@@ -118,11 +119,14 @@ def run_shell(
     formfind_options: FormFindOptions | None = None,
     progress=None,
     formfound: bool = False,
+    start=None,
 ) -> RunResult:
     """The whole pipeline of SPEC section 1 for one shell.
 
     ``formfound``: the input mesh is already form-found (3D); start at
-    planarization.
+    planarization.  ``start``: a :class:`~fabshell.search.WarmStart` (e.g. the
+    package of a run at stricter tolerances) the k search starts from when it
+    meets these tolerances.
     """
     from dataclasses import replace
 
@@ -161,7 +165,12 @@ def run_shell(
     timings["design_surface"] = time.perf_counter() - t
     t = time.perf_counter()
     search = MergeSearch(planar, design, sym, params, progress=progress)
-    result = search.run()
+    if start is not None:
+        try:
+            search.state_from_warm_start(start)
+        except ValueError as exc:
+            raise InputError(f"cannot start the search from {start.source}: {exc}") from exc
+    result = search.run(start=start)
     timings["search"] = time.perf_counter() - t
     call(progress, f"k search: k = {result.k} ({result.established[:60]}...)")
     # nlopt on F_t under the tolerance constraints, from the search's answer

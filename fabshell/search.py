@@ -34,6 +34,7 @@ from scipy.spatial import cKDTree
 
 from .clustering import Assignment
 from .elements import BevelMode
+from .errors import format_ids
 from .geometry import face_areas
 from .mesh import QuadMesh
 from .metrics import Metrics, measure
@@ -94,6 +95,23 @@ class SearchState:
     @property
     def k(self) -> int:
         return int(self.orbit_label.max()) + 1
+
+
+@dataclass(frozen=True)
+class WarmStart:
+    """A earlier answer to start the search from (e.g. the package of a stricter run).
+
+    Face level, as a package stores it: ``labels (N,)`` set of each face,
+    ``perm (N, 4)`` face vertex of each mold slot, ``vertices (n, 3)``,
+    ``slot_bevels (k, 4)`` (rad), ``source`` what it came from (for the record).
+    """
+
+    labels: np.ndarray
+    perm: np.ndarray
+    vertices: np.ndarray
+    slot_bevels: np.ndarray
+    source: str
+    faces: np.ndarray | None = None  # (N, 4) the mesh it was made on, checked when given
 
 
 @dataclass(frozen=True)
@@ -475,6 +493,37 @@ class MergeSearch:
         return out
 
     # --------------------------------------------------------------- run
+    def state_from_warm_start(self, w: WarmStart) -> SearchState:
+        """The search state of a face-level answer; ``ValueError`` naming what does not fit.
+
+        Every set must be a union of symmetry orbits with one correspondence per
+        orbit (the answers of this search are), and the mesh must be this one.
+        """
+        s, mesh = self.sym, self.mesh
+        if w.vertices.shape != mesh.vertices.shape or len(w.labels) != mesh.n_faces:
+            raise ValueError(
+                f"it has {len(w.labels)} faces and {len(w.vertices)} vertices, this shell "
+                f"{mesh.n_faces} and {mesh.n_vertices}"
+            )
+        if w.faces is not None and not np.array_equal(w.faces, mesh.faces):
+            raise ValueError("it was made on another mesh (its faces differ from this shell's)")
+        labels = np.unique(w.labels, return_inverse=True)[1]
+        k = int(labels.max()) + 1
+        if w.slot_bevels.shape != (k, 4):
+            raise ValueError(f"{k} sets but bevels for {len(w.slot_bevels)}")
+        rep = s.orbit_rep
+        lab = labels[rep]
+        perm = (w.perm[rep] - s.face_shift[rep][:, None]) % 4
+        a = self.assignment(lab, perm)
+        bad = np.flatnonzero((a.labels != labels) | np.any(a.perm != w.perm, axis=1))
+        if bad.size:
+            raise ValueError(
+                f"faces {format_ids(bad)} are not in the set (or not in the vertex order) of "
+                "their symmetry orbit; a warm start needs an answer of this search"
+            )
+        x = np.asarray(w.vertices, float).copy()
+        return SearchState(lab, perm, x, np.asarray(w.slot_bevels, float).copy())
+
     def initial_state(self) -> SearchState:
         n = self.sym.n_orbits
         lab = np.arange(n)
@@ -492,7 +541,17 @@ class MergeSearch:
                     bevels = b_lp
         return SearchState(lab, perm, self.mesh.vertices.copy(), bevels)
 
-    def run(self, max_seconds: float | None = None) -> SearchResult:
+    def run(self, max_seconds: float | None = None, start: WarmStart | None = None) -> SearchResult:
+        """The search within ``max_seconds`` (default: the parameters' budget).
+
+        ``start``: an earlier answer (e.g. the package of a run at stricter
+        tolerances).  When it meets these tolerances the search is a portfolio
+        of two: it merges from the orbits for half the budget (a looser
+        tolerance often allows a quite different, much smaller partition:
+        c1-512 gets 17 sets at 10 mm from the orbits but only 32 merging on
+        from its 3 mm answer), then goes on from whichever is smaller, the
+        orbits' search so far or the start; so it never ends above the start's k.
+        """
         budget = self.params.max_seconds if max_seconds is None else max_seconds
         t_start = time.perf_counter()
         self.deadline = t_start + budget
@@ -505,6 +564,100 @@ class MergeSearch:
         if not m0.feasible:  # cannot happen for an exactly symmetric mesh; try to repair
             new, _, _ = self.attempt(st, [], "orbits optimized")
             st = new if new is not None else st
+        self.warm_start = None
+        warm = None
+        if start is not None:
+            t = time.perf_counter()
+            ws = self.state_from_warm_start(start)
+            aw = self.assignment(ws.orbit_label, ws.orbit_perm)
+            mw, _ = self.measure(ws.x, aw, ws.slot_bevels)
+            note = f"warm start from {start.source}"
+            if not mw.feasible:
+                note += f" (fails: {', '.join(mw.failing())}; merging from the orbits only)"
+            self._record(ws.k, mw.feasible, mw, time.perf_counter() - t, 0, note)
+            call(self.progress, f"k search: {note}, k = {ws.k}")
+            if mw.feasible and ws.k < st.k:
+                warm, warm_metrics = ws, mw
+                self.warm_start = {"source": start.source, "k": ws.k, "used": False}
+        origin = f"the {self.sym.n_orbits} symmetry orbits (k = N/g)"
+        if warm is None:
+            st, rounds, out_of_time = self._merge(st)
+        else:
+            switch_at = t_start + 0.5 * budget
+            st, rounds, out_of_time = self._merge(st, switch=(switch_at, warm.k))
+            if st.k > warm.k:
+                orbits_k = st.k
+                self._record(
+                    warm.k,
+                    True,
+                    warm_metrics,
+                    0.0,
+                    0,
+                    f"continuing from the warm start (the search from the orbits stood at "
+                    f"k = {orbits_k})",
+                )
+                call(self.progress, f"k search: continuing from the warm start, k = {warm.k}")
+                st, more, out_of_time = self._merge(warm)
+                rounds += more
+                self.warm_start.update(used=True, orbits_k=orbits_k)
+                origin = (
+                    f"the warm start ({start.source}, k = {warm.k}; the search from the orbits "
+                    f"had reached k = {orbits_k})"
+                )
+        final = self.candidates(st, {}, self.verify_neighbors)
+        n_cand = len(final)
+        n_final = sum(
+            1 for c in final if self.failed.get(self._pair_key(st, c), -1) == self.version
+        )
+        a = self.assignment(st.orbit_label, st.orbit_perm)
+        metrics, ms = self.measure(st.x, a, st.slot_bevels, chord=True)
+        if not metrics.feasible:
+            est = (
+                f"no k met every tolerance: even one set per symmetry orbit (k = N/g = "
+                f"{self.sym.n_orbits}, exactly congruent) fails {', '.join(metrics.failing())}"
+                if not self.records[0].feasible
+                else f"no k met every tolerance at the end (k = {st.k} fails "
+                f"{', '.join(metrics.failing())})"
+            )
+        elif out_of_time:
+            est = (
+                f"time budget of {budget:.0f} s reached at k = {st.k} (feasible): k_min <= {st.k}; "
+                f"{n_final} of the {n_cand} candidate merges to k = {st.k - 1} were tried from the "
+                "final geometry, all infeasible; the rest were not tried"
+            )
+            if self.warm_start and self.warm_start["used"]:
+                est += f" (merged on from {origin})"
+        elif st.k == 1:
+            est = (
+                f"k_min = 1 (one mold for every element, the least possible), reached by merging "
+                f"from {origin} in {rounds} rounds"
+            )
+        else:
+            est = (
+                f"k_min = {st.k}, reached by merging from {origin} "
+                f"in {rounds} rounds; at k = {st.k} every one of the {n_final} candidate "
+                f"merges to k = {st.k - 1} (each set with its {self.verify_neighbors} nearest sets in "
+                "shape) was tried from the final geometry and none met every tolerance (the "
+                "smallest k of this search: other partitions into fewer sets are not ruled out)"
+            )
+        return SearchResult(
+            state=st,
+            assignment=a,
+            molds=ms,
+            metrics=metrics,
+            records=list(self.records),
+            established=est,
+            feasible=metrics.feasible,
+            seconds=time.perf_counter() - t_start,
+            n_orbits=self.sym.n_orbits,
+            rounds=rounds,
+            extra={"warm_start": self.warm_start} if self.warm_start else {},
+        )
+
+    def _merge(self, st: SearchState, switch: tuple[float, int] | None = None):
+        """Merge from ``st`` until no candidate is left or the deadline; returns
+        ``(state, rounds, out_of_time)``.  ``switch = (time, k)``: stop early once
+        ``time`` has passed with the state still above ``k``."""
         # failed pairs: key -> version (accepted rounds so far) of the geometry
         # they failed on; a pair is retried only on a newer geometry, at most
         # ``max_tries`` times
@@ -517,8 +670,11 @@ class MergeSearch:
         out_of_time = False
         verifying = False
         while True:
-            if time.perf_counter() > self.deadline:
+            now = time.perf_counter()
+            if now > self.deadline:
                 out_of_time = True
+                break
+            if switch is not None and now > switch[0] and st.k > switch[1]:
                 break
             if verifying:
                 # every set with its nearest sets, alone, on this geometry: the
@@ -567,52 +723,7 @@ class MergeSearch:
             batch = min(2 * batch, max(2, st.k // 2)) if bad == 0 else max(1, ok)
             if streak >= self.max_streak:
                 verifying = True
-        final = self.candidates(st, {}, self.verify_neighbors)
-        n_cand = len(final)
-        n_final = sum(
-            1 for c in final if self.failed.get(self._pair_key(st, c), -1) == self.version
-        )
-        a = self.assignment(st.orbit_label, st.orbit_perm)
-        metrics, ms = self.measure(st.x, a, st.slot_bevels, chord=True)
-        if not metrics.feasible:
-            est = (
-                f"no k met every tolerance: even one set per symmetry orbit (k = N/g = "
-                f"{self.sym.n_orbits}, exactly congruent) fails {', '.join(metrics.failing())}"
-                if not self.records[0].feasible
-                else f"no k met every tolerance at the end (k = {st.k} fails "
-                f"{', '.join(metrics.failing())})"
-            )
-        elif out_of_time:
-            est = (
-                f"time budget of {budget:.0f} s reached at k = {st.k} (feasible): k_min <= {st.k}; "
-                f"{n_final} of the {n_cand} candidate merges to k = {st.k - 1} were tried from the "
-                "final geometry, all infeasible; the rest were not tried"
-            )
-        elif st.k == 1:
-            est = (
-                f"k_min = 1 (one mold for every element, the least possible), reached by merging "
-                f"from the {self.sym.n_orbits} symmetry orbits (k = N/g) in {rounds} rounds"
-            )
-        else:
-            est = (
-                f"k_min = {st.k}, reached by merging from the {self.sym.n_orbits} symmetry orbits "
-                f"(k = N/g) in {rounds} rounds; at k = {st.k} every one of the {n_final} candidate "
-                f"merges to k = {st.k - 1} (each set with its {self.verify_neighbors} nearest sets in "
-                "shape) was tried from the final geometry and none met every tolerance (the "
-                "smallest k of this search: other partitions into fewer sets are not ruled out)"
-            )
-        return SearchResult(
-            state=st,
-            assignment=a,
-            molds=ms,
-            metrics=metrics,
-            records=list(self.records),
-            established=est,
-            feasible=metrics.feasible,
-            seconds=time.perf_counter() - t_start,
-            n_orbits=self.sym.n_orbits,
-            rounds=rounds,
-        )
+        return st, rounds, out_of_time
 
     max_tries = 3
     max_streak = 12
@@ -694,8 +805,8 @@ class MergeSearch:
 
     def _pair_key(self, st: SearchState, c) -> frozenset:
         """A pair of sets as orbit sets, the same for its mirror image (which behaves the same)."""
-        ma = frozenset(np.flatnonzero(st.orbit_label == st.orbit_label[c[1]]).tolist())
-        mb = frozenset(np.flatnonzero(st.orbit_label == st.orbit_label[c[2]]).tolist())
+        sets = self._orbit_sets(st)
+        ma, mb = sets[st.orbit_label[c[1]]], sets[st.orbit_label[c[2]]]
         key = frozenset((ma, mb))
         mo = self.sym.mirror_orbit
         if self.mirror:
@@ -704,3 +815,14 @@ class MergeSearch:
             )
             key = min(key, mirrored, key=lambda kk: sorted(sorted(s) for s in kk))
         return key
+
+    def _orbit_sets(self, st: SearchState) -> list[frozenset]:
+        """The orbits of each set of ``st`` (cached for the last state asked about)."""
+        cached = getattr(self, "_orbit_sets_of", None)
+        if cached is not None and cached[0] is st.orbit_label:
+            return cached[1]
+        order = np.argsort(st.orbit_label, kind="stable")
+        bounds = np.searchsorted(st.orbit_label[order], np.arange(st.k + 1))
+        sets = [frozenset(order[bounds[i] : bounds[i + 1]].tolist()) for i in range(st.k)]
+        self._orbit_sets_of = (st.orbit_label, sets)
+        return sets

@@ -19,6 +19,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -68,10 +69,44 @@ class HeightSurface:
         """``(m, 3)`` surface points at parameters ``uv (m, 2)``."""
         return np.column_stack([uv, self.height(uv)])
 
+    @cached_property
+    def _patches(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Power-basis form of the spline: breakpoints in x and y and, for every knot
+        span ``(i, j)``, ``P[i, j] (4, 4)`` with ``h = sum_ab P[a, b] s^a t^b``
+        (``s``, ``t`` measured from the span's lower corner).  Evaluating it is a
+        gather and two small products, far cheaper than a general de Boor call
+        for the thousands of small queries the optimizer makes."""
+        bx, Mx, ox = _span_polynomials(self.tx)
+        by, My, oy = _span_polynomials(self.ty)
+        ix = ox[:, None] + np.arange(DEGREE + 1)  # (sx, 4) coefficient rows of span i
+        iy = oy[:, None] + np.arange(DEGREE + 1)
+        C = self.coef[ix[:, None, :, None], iy[None, :, None, :]]  # (sx, sy, 4, 4)
+        P = np.einsum("iap,ijab,jbq->ijpq", Mx, C, My)
+        return bx, by, P
+
+    def height_and_gradient(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``h, dh/dx, dh/dy`` at ``uv (m, 2)`` (clamped to the domain), each ``(m,)``."""
+        bx, by, P = self._patches
+        x0, x1, y0, y1 = self.domain
+        u = np.clip(uv[:, 0], x0, x1)
+        v = np.clip(uv[:, 1], y0, y1)
+        i = np.clip(np.searchsorted(bx, u, "right") - 1, 0, len(bx) - 2)
+        j = np.clip(np.searchsorted(by, v, "right") - 1, 0, len(by) - 2)
+        s, t = u - bx[i], v - by[j]
+        one, zero = np.ones_like(s), np.zeros_like(s)
+        S = np.stack([one, s, s * s, s * s * s], 1)
+        dS = np.stack([zero, one, 2 * s, 3 * s * s], 1)
+        T = np.stack([one, t, t * t, t * t * t], 1)
+        dT = np.stack([zero, one, 2 * t, 3 * t * t], 1)
+        PT = np.einsum("mab,mb->ma", P[i, j], T)
+        h = np.einsum("ma,ma->m", S, PT)
+        hx = np.einsum("ma,ma->m", dS, PT)
+        hy = np.einsum("ma,mab,mb->m", S, P[i, j], dT)
+        return h, hx, hy
+
     def normals(self, uv: np.ndarray) -> np.ndarray:
         """``(m, 3)`` unit upward normals."""
-        hx = self.height(uv, (1, 0))
-        hy = self.height(uv, (0, 1))
+        _, hx, hy = self.height_and_gradient(uv)
         n = np.column_stack([-hx, -hy, np.ones_like(hx)])
         return n / np.linalg.norm(n, axis=1, keepdims=True)
 
@@ -87,11 +122,9 @@ class HeightSurface:
         x0, x1, y0, y1 = self.domain
         src = P[:, :2] if start is None else start
         uv = np.column_stack([np.clip(src[:, 0], x0, x1), np.clip(src[:, 1], y0, y1)])
-        spl = self._spline
+        h = None
         for _ in range(iterations):
-            h = spl(uv)
-            hx = spl(uv, nu=(1, 0))
-            hy = spl(uv, nu=(0, 1))
+            h, hx, hy = self.height_and_gradient(uv)
             r0, r1, r2 = uv[:, 0] - P[:, 0], uv[:, 1] - P[:, 1], h - P[:, 2]
             # J = [[1, 0], [0, 1], [hx, hy]];  (J^T J) d = -J^T r
             a, b, c = 1 + hx * hx, hx * hy, 1 + hy * hy
@@ -100,9 +133,41 @@ class HeightSurface:
             d0 = -(c * g0 - b * g1) / det
             d1 = -(a * g1 - b * g0) / det
             uv = np.column_stack([np.clip(uv[:, 0] + d0, x0, x1), np.clip(uv[:, 1] + d1, y0, y1)])
-            if max(np.max(np.abs(d0)), np.max(np.abs(d1))) < 1e-9 * (x1 - x0):
+            h = None
+            if max(np.max(np.abs(d0), initial=0.0), np.max(np.abs(d1), initial=0.0)) < 1e-9 * (
+                x1 - x0
+            ):
                 break
-        return self.evaluate(uv), uv
+        if h is None:
+            h = self.height_and_gradient(uv)[0]
+        return np.column_stack([uv, h]), uv
+
+
+def _span_polynomials(t: np.ndarray, k: int = DEGREE) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The cubic B-spline basis of knot vector ``t`` in power form, span by span.
+
+    Returns the breakpoints ``b (s + 1,)``, ``M (s, 4, 4)`` with basis function
+    ``first[i] + a`` on span i equal to ``sum_p M[i, a, p] (x - b[i])^p``, and
+    ``first (s,)``.  Exact up to round-off: each span's four basis functions are
+    cubics, sampled at four points and solved for.
+    """
+    b = np.unique(t[k : len(t) - k])
+    s = len(b) - 1
+    h = np.diff(b)
+    q = np.array([0.0, 1 / 3, 2 / 3, 1.0])
+    X = b[:-1, None] + h[:, None] * q  # (s, 4) sample points
+    X[:, -1] = np.nextafter(b[1:], b[:-1])  # stay inside the span
+    D = BSpline.design_matrix(X.ravel(), t, k).toarray().reshape(s, 4, -1)
+    first = np.clip(np.searchsorted(t, b[:-1], "right") - 1 - k, 0, D.shape[2] - k - 1)
+    vals = D[
+        np.arange(s)[:, None, None],
+        np.arange(4)[None, :, None],
+        first[:, None, None] + np.arange(4),
+    ]
+    loc = X - b[:-1, None]
+    V = loc[:, :, None] ** np.arange(4)  # (s, 4 samples, 4 powers)
+    M = np.linalg.solve(V, vals).transpose(0, 2, 1)  # (s, 4 basis, 4 powers)
+    return b, M, first
 
 
 @dataclass(frozen=True)
@@ -163,9 +228,103 @@ class BoundaryCurve:
                 t = lo + np.mod(t + step - lo, hi - lo)
             else:
                 t = np.clip(t + step, lo, hi)
-            if np.max(np.abs(step)) < 1e-13 * (hi - lo):
+            if np.max(np.abs(step)) < 1e-10 * (hi - lo):
                 break
         return self.spline(t), t
+
+
+@dataclass(frozen=True)
+class CurvePieces:
+    """Every boundary curve in power form, concatenated: one Newton loop projects points
+    onto many curves at once (the optimizer asks for a few points per curve, and a
+    loop over curves with general B-spline calls cost more than the arithmetic).
+
+    Segment ``g`` of curve ``owner[g]`` is ``C(t) = sum_p coef[g, p] (t - left[g])^p``
+    for ``t`` in ``[left[g], right[g]]``; ``first[c]``, ``last[c]`` its segments.
+    """
+
+    left: np.ndarray  # (G,)
+    coef: np.ndarray  # (G, 4, 3) ascending powers
+    first: np.ndarray  # (c,)
+    last: np.ndarray  # (c,)
+    lo: np.ndarray  # (c,) parameter range of each curve
+    hi: np.ndarray
+    closed: np.ndarray  # (c,) bool
+
+    @classmethod
+    def from_curves(cls, curves) -> CurvePieces:
+        left, coef, first, last, lo, hi, closed = [], [], [], [], [], [], []
+        n = 0
+        for c in curves:
+            a, b = c.t_range
+            x = np.unique(c.spline.t[(c.spline.t >= a) & (c.spline.t <= b)])
+            # Taylor coefficients at each piece's left end (the piece to its right)
+            cc = np.zeros((len(x) - 1, 4, 3))
+            for p in range(c.spline.k + 1):
+                cc[:, p] = c.spline(x[:-1], nu=p) / math.factorial(p)
+            left.append(x[:-1])
+            coef.append(cc)
+            first.append(n)
+            n += len(x) - 1
+            last.append(n - 1)
+            lo.append(a)
+            hi.append(b)
+            closed.append(c.closed)
+        return cls(
+            np.concatenate(left) if left else np.zeros(0),
+            np.concatenate(coef) if coef else np.zeros((0, 4, 3)),
+            np.array(first, np.int64),
+            np.array(last, np.int64),
+            np.array(lo),
+            np.array(hi),
+            np.array(closed, bool),
+        )
+
+    @cached_property
+    def _line(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every curve's segment lefts shifted onto one increasing line, and the shifts."""
+        off = np.r_[0.0, np.cumsum(self.hi - self.lo + 1.0)][:-1] - self.lo
+        owner = np.repeat(np.arange(len(self.first)), self.last - self.first + 1)
+        return self.left + off[owner], off
+
+    def _segments(self, cid: np.ndarray, t: np.ndarray) -> np.ndarray:
+        line, off = self._line
+        g = np.searchsorted(line, t + off[cid], "right") - 1
+        return np.clip(g, self.first[cid], self.last[cid])
+
+    def evaluate(self, cid: np.ndarray, t: np.ndarray, derivatives: int = 0):
+        """Points (and up to 2 derivatives) of curves ``cid (m,)`` at ``t (m,)``."""
+        g = self._segments(cid, t)
+        s = (t - self.left[g])[:, None]
+        c = self.coef[g]
+        out = [((c[:, 3] * s + c[:, 2]) * s + c[:, 1]) * s + c[:, 0]]
+        if derivatives >= 1:
+            out.append((3 * c[:, 3] * s + 2 * c[:, 2]) * s + c[:, 1])
+        if derivatives >= 2:
+            out.append(6 * c[:, 3] * s + 2 * c[:, 2])
+        return out
+
+    def closest_points(
+        self, P: np.ndarray, cid: np.ndarray, start: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Newton on ``|C(t) - p|^2`` from ``start`` for points ``P (m, 3)`` on curves
+        ``cid (m,)``; the same iteration as :meth:`BoundaryCurve.closest_points`."""
+        lo, hi, closed = self.lo[cid], self.hi[cid], self.closed[cid]
+        t = np.asarray(start, float).copy()
+        for _ in range(20):
+            c, dc, d2c = self.evaluate(cid, t, 2)
+            r = c - P
+            g = np.einsum("ij,ij->i", r, dc)
+            h0 = np.einsum("ij,ij->i", dc, dc)
+            h = h0 + np.einsum("ij,ij->i", r, d2c)
+            h = np.where(h > 1e-12, h, h0)
+            step = -g / h
+            t = np.where(closed, lo + np.mod(t + step - lo, hi - lo), np.clip(t + step, lo, hi))
+            # Newton converges quadratically: a step of 1e-10 of the range leaves
+            # an error far below it (1e-13 was never reached, round-off)
+            if np.max(np.abs(step) / (hi - lo), initial=0.0) < 1e-10:
+                break
+        return self.evaluate(cid, t)[0], t
 
 
 def fit_boundary_curve(
@@ -284,13 +443,22 @@ class DesignSurface:
             start = start if start is not None and len(start) == int(inner.sum()) else None
             foot[inner], uv = self.surface.closest_points(x[inner], start=start)
             cache["uv"] = uv
-        for ci in np.unique(vc[vc >= 0]):
-            sel = vc == ci
-            start = cache.get(int(ci))
-            start = start if start is not None and len(start) == int(sel.sum()) else None
-            foot[sel], t = self.curves[ci].closest_points(x[sel], start=start)
-            cache[int(ci)] = t
+        on_curve = ~inner
+        if on_curve.any():
+            cid = vc[on_curve]
+            start = cache.get("t")
+            if start is None or len(start) != len(cid):
+                start = np.empty(len(cid))
+                for ci in np.unique(cid):  # first call: sample each curve for a start
+                    sel = cid == ci
+                    start[sel] = self.curves[ci].closest_points(x[on_curve][sel])[1]
+            foot[on_curve], t = self.pieces.closest_points(x[on_curve], cid, start)
+            cache["t"] = t
         return foot
+
+    @cached_property
+    def pieces(self) -> CurvePieces:
+        return CurvePieces.from_curves(self.curves)
 
     def distances(self, x: np.ndarray) -> np.ndarray:
         """``(n,)``: distance of every vertex to its target (the d_s and d_b of F_a)."""
