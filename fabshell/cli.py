@@ -72,6 +72,11 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
         "--density", type=float, dest="density_kg_m3", metavar="KG_M3", help="for the BOM (2400)"
     )
     g.add_argument("--max-seconds", type=float, help="time budget of the k search, s (120)")
+    g.add_argument(
+        "--workers",
+        type=int,
+        help="processes trying merges side by side (0 = one per core, at most 8; default 0)",
+    )
 
 
 def _common(p: argparse.ArgumentParser) -> None:

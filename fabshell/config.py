@@ -63,7 +63,15 @@ RUN_SECTIONS = {
         "tol_facing_rad",
         "tol_volume_spread",
     ],
-    "search": ["seed", "allow_flip", "max_seconds", "w_similarity", "w_approximation", "w_facing"],
+    "search": [
+        "seed",
+        "allow_flip",
+        "max_seconds",
+        "workers",
+        "w_similarity",
+        "w_approximation",
+        "w_facing",
+    ],
     "bom": ["density_kg_m3"],
 }
 SECTIONS = ["input", "formfind", *RUN_SECTIONS, "output"]

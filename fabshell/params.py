@@ -8,6 +8,7 @@ map onto the same fields.
 
 from __future__ import annotations
 
+import os
 from dataclasses import asdict, dataclass, field, fields
 
 from .elements import BevelMode
@@ -74,6 +75,13 @@ PARAMETERS: dict[str, tuple] = {
     "w_facing": (1.0, 0.0, 1e6, "", "omega_f, weight of F_f"),
     "density_kg_m3": (2400.0, 1.0, 50000.0, "kg/m3", "material density for the bill of materials"),
     "max_seconds": (120.0, 1.0, 1e6, "s", "time budget of the k search"),
+    "workers": (
+        0,
+        0,
+        64,
+        "",
+        "processes trying merges side by side in the k search (0: one per core, at most 8)",
+    ),
 }
 
 
@@ -96,6 +104,7 @@ class RunParameters:
     w_facing: float = 1.0
     density_kg_m3: float = 2400.0
     max_seconds: float = 120.0
+    workers: int = 0
     extra: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self):
@@ -136,6 +145,21 @@ class RunParameters:
                 "allow_flip = true needs bevel_mode = prism: a flipped element with bevels is not "
                 "congruent to its mold"
             )
+
+    @property
+    def search_workers(self) -> int:
+        """The number of processes the k search uses (``workers``, 0 = one per core, <= 8)."""
+        if self.workers:
+            return int(self.workers)
+        return max(
+            1,
+            min(
+                8,
+                len(os.sched_getaffinity(0))
+                if hasattr(os, "sched_getaffinity")
+                else (os.cpu_count() or 1),
+            ),
+        )
 
     @property
     def tolerances(self) -> Tolerances:

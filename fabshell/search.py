@@ -145,6 +145,20 @@ def internal_tolerances(params: RunParameters) -> InternalTolerances:
     )
 
 
+# The search whose attempts a worker process runs: set in the parent before the
+# pool forks, so every worker inherits the mesh, surface and caches without pickling.
+_WORKER_SEARCH = None
+
+
+def _attempt_in_worker(st: SearchState, pairs, note: str):
+    """One attempt in a worker: (new state or None, its record)."""
+    s = _WORKER_SEARCH
+    s.progress = None  # only the parent reports progress
+    s.records = []
+    new, _, _ = s.attempt(st, pairs, note)
+    return new, s.records[-1]
+
+
 class MergeSearch:
     """Runs the search on a planarized, exactly symmetric mesh."""
 
@@ -187,6 +201,8 @@ class MergeSearch:
         # optimizer moves vertices only in the fully symmetric subspace.
         self.mirror = has_mirror if mirror_symmetric is None else (mirror_symmetric and has_mirror)
         self.records: list[SearchRecord] = []
+        self.workers = params.search_workers
+        self._pool = None
         self.t0 = time.perf_counter()
         e = mesh.edges
         mid = 0.5 * (mesh.vertices[e[:, 0]] + mesh.vertices[e[:, 1]])
@@ -542,6 +558,14 @@ class MergeSearch:
         return SearchState(lab, perm, self.mesh.vertices.copy(), bevels)
 
     def run(self, max_seconds: float | None = None, start: WarmStart | None = None) -> SearchResult:
+        try:
+            return self._run(max_seconds, start)
+        finally:
+            if self._pool is not None:
+                self._pool.shutdown(cancel_futures=True)
+                self._pool = None
+
+    def _run(self, max_seconds: float | None, start: WarmStart | None) -> SearchResult:
         """The search within ``max_seconds`` (default: the parameters' budget).
 
         ``start``: an earlier answer (e.g. the package of a run at stricter
@@ -686,12 +710,10 @@ class MergeSearch:
                 ]
                 if not todo:
                     break
-                new, _, _ = self.attempt(st, self._with_mirror(st, todo[0]), "final pass")
+                new = self._attempt_each(st, todo[: self.workers], "final pass")
                 if new is None:
-                    self._fail(st, todo[0])
                     continue
                 st, verifying, streak, batch = new, False, 0, 2
-                self.version += 1
                 continue
             cands = [
                 c
@@ -714,7 +736,15 @@ class MergeSearch:
                     break
             n = sum(len(g) for g in groups)
             call(self.progress, f"k search: k = {st.k}, round {rounds}: {n} merges")
-            st, ok, bad = self._try_groups(st, groups, f"round {rounds}")
+            if len(groups) == 1 and self.workers > 1:
+                # single merges: try the next few candidates side by side instead
+                singles = self._single_groups(st, cands, self.workers)
+                new = self._attempt_each(
+                    st, [g[0] for g in singles], f"round {rounds}", resolve=True
+                )
+                st, ok, bad = (st, 0, len(singles)) if new is None else (new, 1, 0)
+            else:
+                st, ok, bad = self._try_groups(st, groups, f"round {rounds}")
             if ok == 0 and bad == 0:  # nothing could be tried: do not offer these again
                 for grp in groups:
                     self._fail(st, grp[0])
@@ -733,6 +763,69 @@ class MergeSearch:
         key = self._pair_key(st, c)
         self.failed[key] = self.version
         self.tries[key] = self.tries.get(key, 0) + 1
+
+    def _single_groups(self, st: SearchState, cands, n: int) -> list:
+        """The first ``n`` candidates, each with its mirror image, sharing no set."""
+        groups, used = [], set()
+        for c in cands:
+            group = self._with_mirror(st, c)
+            sets = {int(st.orbit_label[x]) for g in group for x in (g[1], g[2])}
+            if sets & used:
+                continue
+            groups.append(group)
+            used |= sets
+            if len(groups) >= n:
+                break
+        return groups
+
+    def _attempt_each(
+        self, st: SearchState, cands: list, note: str, resolve: bool = False
+    ) -> SearchState | None:
+        """Try each candidate merge alone from ``st`` (side by side in the worker
+        processes); the first feasible one in order wins, the infeasible ones are
+        marked failed.  Deterministic: the order, not the clock, decides.
+        ``resolve``: recompute the correspondences first (as a round does)."""
+        groups = [self._with_mirror(st, c) for c in cands]
+        if resolve:
+            groups = [self._resolve_groups(st, [g]) or [g] for g in groups]
+            groups = [g[0] for g in groups]
+        if len(groups) == 1 or self.workers <= 1:
+            results = []
+            for grp in groups:
+                new, _, _ = self.attempt(st, grp, note)
+                results.append((new, None))
+                if new is not None:
+                    break
+        else:
+            results = self._parallel(st, groups, note)
+        winner = None
+        for c, (new, rec) in zip(cands, results, strict=False):  # sequential: up to a success
+            if rec is not None:
+                self.records.append(rec)
+            if new is None:
+                self._fail(st, c)
+            elif winner is None:
+                winner = new
+        if winner is not None:
+            self.version += 1
+            call(self.progress, f"k search: k = {winner.k} feasible")
+        return winner
+
+    def _parallel(self, st: SearchState, groups: list, note: str) -> list:
+        global _WORKER_SEARCH
+        if self._pool is None:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            _WORKER_SEARCH = self
+            self._pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("fork"))
+        n = len(groups)
+        call(self.progress, f"k search: k = {st.k}, {n} single merges side by side")
+        futures = [
+            self._pool.submit(_attempt_in_worker, st, grp, f"{note}, {i + 1} of {n} side by side")
+            for i, grp in enumerate(groups)
+        ]
+        return [f.result() for f in futures]
 
     def _try_groups(self, st: SearchState, groups: list, note: str):
         """Merge ``groups`` (each a pair and its mirror image); on failure drop the groups

@@ -1,0 +1,39 @@
+"""The k search with merges tried side by side in worker processes."""
+
+import numpy as np
+from conftest import formfound
+
+from fabshell.params import RunParameters
+from fabshell.search import MergeSearch
+from fabshell.surface import build_design_surface
+from fabshell.symmetry import detect_symmetry, symmetrize
+
+
+def _search(workers: int) -> MergeSearch:
+    planar = formfound("c2-48").planar.mesh
+    sym = detect_symmetry(planar)
+    planar = symmetrize(planar, sym)
+    return MergeSearch(planar, build_design_surface(planar), sym, RunParameters(workers=workers))
+
+
+def test_side_by_side_search_is_deterministic_and_feasible():
+    """Two worker processes: the first feasible merge in candidate order wins, so two runs
+    give the same answer; it meets every tolerance, and it is no worse than N/g."""
+    r1 = _search(2).run()
+    r2 = _search(2).run()
+    assert any("side by side" in rec.note for rec in r1.records)
+    assert r1.feasible and r1.k <= r1.n_orbits and r1.k == r2.k
+    np.testing.assert_array_equal(r1.state.orbit_label, r2.state.orbit_label)
+    np.testing.assert_allclose(r1.state.x, r2.state.x, atol=0, rtol=0)
+    assert r1.established.startswith("k_min =")
+    # one record per attempt, also for the attempts made in the workers
+    assert sum(rec.merges > 0 for rec in r1.records) >= 2 * sum(
+        "1 of 2 side by side" in rec.note for rec in r1.records
+    )
+
+
+def test_one_worker_has_no_pool():
+    s = _search(1)
+    r = s.run()
+    assert r.feasible and not any("side by side" in rec.note for rec in r.records)
+    assert s._pool is None
