@@ -202,12 +202,12 @@ def run_one(name: str, variant: str, max_seconds: str = "") -> dict:
     total = time.perf_counter() - t
     m = r.metrics
     sizes = np.bincount(r.search.assignment.labels)
-    # time at which each k was first reached (the search's own clock)
-    clock, first = 0.0, {}
+    # wall-clock time (since the search began) at which each k was first reached;
+    # attempts side by side overlap, so their seconds do not add up
+    first = {}
     for rec in r.search.records:
-        clock += rec.seconds
         if rec.feasible and rec.k not in first:
-            first[rec.k] = clock
+            first[rec.k] = rec.at_s
     N = r.optimized.n_faces
     g = r.symmetry.g
 

@@ -63,6 +63,7 @@ class SearchRecord:
     merges: int
     note: str
     optimizer_worst: dict = field(default_factory=dict)
+    at_s: float = float("nan")  # wall clock since the search began, when the attempt ended
 
     @property
     def binding(self) -> str | None:
@@ -80,6 +81,7 @@ class SearchRecord:
             "note": self.note,
             "optimizer_worst": self.optimizer_worst,
             "binding": self.binding,
+            "at_s": self.at_s,
         }
 
 
@@ -330,6 +332,7 @@ class MergeSearch:
                 int(merges),
                 note,
                 {key: float(v) for key, v in (worst or {}).items()},
+                time.perf_counter() - self.t0,
             )
         )
 
@@ -460,6 +463,7 @@ class MergeSearch:
                     time.perf_counter() - t,
                     len(pairs),
                     note + " (degenerate elements)",
+                    at_s=time.perf_counter() - self.t0,
                 )
             )
         else:
@@ -577,7 +581,8 @@ class MergeSearch:
         orbits' search so far or the start; so it never ends above the start's k.
         """
         budget = self.params.max_seconds if max_seconds is None else max_seconds
-        t_start = time.perf_counter()
+        # perf_counter is the system's monotonic clock: worker processes share it
+        t_start = self.t0 = time.perf_counter()
         self.deadline = t_start + budget
         st = self.initial_state()
         t = time.perf_counter()
