@@ -53,6 +53,15 @@ def face_areas(P: np.ndarray) -> np.ndarray:
     return np.linalg.norm(vector_area(P), axis=1)
 
 
+def face_orientation(P: np.ndarray, surface_normals: np.ndarray) -> np.ndarray:
+    """``(f,)`` angle, rad, between each quad's normal (the diagonals' cross product) and
+    the design surface's normal at its centroid ``surface_normals (f, 3)`` (SPEC section 6:
+    a face keeps its orientation when this is at most 0.5 rad)."""
+    n = vector_area(P)
+    n = n / np.linalg.norm(n, axis=1, keepdims=True)
+    return np.arccos(np.clip(np.einsum("ij,ij->i", n, surface_normals), -1, 1))
+
+
 def best_fit_planes(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares plane of each face: ``centroid (f, 3)``, unit ``normal (f, 3)``.
 

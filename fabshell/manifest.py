@@ -145,6 +145,7 @@ def build_manifest(r) -> dict:
         },
         "search": search,
         "polish": r.polish,
+        "fairing": None if r.fairing is None else r.fairing.to_dict(),
         "clusters": clusters,
         "elements": elements,
         "timings_s": r.timings_s,

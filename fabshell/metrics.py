@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import apply_rigid, diagonal_distance, face_areas, kabsch
+from .geometry import apply_rigid, diagonal_distance, face_areas, face_orientation, kabsch
 from .mesh import QuadMesh
 
 # Faces of an element, outward, as vertex indices into its 8 vertices
@@ -247,9 +247,7 @@ def measure(
     ang = contact_angles(V, pairs) if len(pairs) else np.zeros(0)
     P = mesh.face_points()
     planarity = np.abs(diagonal_distance(P))
-    n_face = np.cross(P[:, 2] - P[:, 0], P[:, 3] - P[:, 1])
-    n_face /= np.linalg.norm(n_face, axis=1, keepdims=True)
-    orient = np.arccos(np.clip(np.einsum("ij,ij->i", n_face, surface_normals_at_centroids), -1, 1))
+    orient = face_orientation(P, surface_normals_at_centroids)
     area_ratio = face_areas(P) / reference_areas
     tol = tolerances
     return Metrics(

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
+from .fairing import FairingResult, fair
 from .formfind import FormFindOptions, FormFindResult, form_find, form_find_levels
 from .geometry import diagonal_distance
 from .inputs import ShellInput
@@ -92,7 +93,8 @@ def run_formfind(
 class RunResult:
     """Everything ``fabshell run`` computed; the package writer and the reports read it.
 
-    ``planar`` is the planarized mesh made exactly symmetric; ``optimized``
+    ``planar`` is the planarized (and, if its faces needed it, faired: ``fairing``)
+    mesh made exactly symmetric; ``optimized``
     the final mesh; ``metrics`` measured on the final solids with distances
     taken on the OCCT surface; ``surface_fit_occ_m`` the fit's largest
     deviation measured on the OCCT surface.
@@ -111,6 +113,7 @@ class RunResult:
     polish: dict
     surface_fit_occ_m: float
     timings_s: dict
+    fairing: FairingResult | None = None
 
 
 def run_shell(
@@ -153,6 +156,9 @@ def run_shell(
         planar = stage.planar.mesh
         timings["formfind"] = stage.relaxed.seconds
         timings["planarize"] = stage.planar.seconds
+    fairing = fair(shell.mesh if formfound else stage.relaxed.mesh, planar, progress=progress)
+    planar = fairing.mesh
+    timings["fairing"] = fairing.seconds
     t = time.perf_counter()
     sym = detect_symmetry(planar)
     planar = symmetrize(planar, sym)
@@ -249,4 +255,5 @@ def run_shell(
         polish=polish,
         surface_fit_occ_m=fit_occ,
         timings_s=timings,
+        fairing=fairing,
     )

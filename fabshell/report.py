@@ -244,6 +244,18 @@ def summary_markdown(man: dict, images: list[str]) -> str:
             f"{nd['orientation_max_rad']:.3f} rad, {nd['area_ratio_min']:.0%}, "
             f"{nd.get('folded_solids', 0)} folded | - | {'yes' if nd['pass'] else '**NO**'} |"
         )
+    fairing = man.get("fairing") or {}
+    if fairing.get("applied"):
+        lines += [
+            "",
+            f"**The shell was faired**: after planarization {fairing['faces_over_trigger']} faces "
+            f"tilted more than {fairing['trigger_rad']} rad from the design surface (worst "
+            f"{fairing['orientation_before_rad']:.2f} rad: a crease in the form-found shell), so "
+            f"its vertices were moved onto a smoother surface (knots "
+            f"{fairing['spacing_factor']:g} x the edge length apart) and planarized again: worst "
+            f"tilt {fairing['orientation_after_rad']:.2f} rad, vertices moved up to "
+            f"{fairing['max_move_m']:.3f} m from the planarized form-found shell.",
+        ]
     sym = man["symmetry"]
     lines += [
         "",
