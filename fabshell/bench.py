@@ -400,7 +400,9 @@ def format_run_table(rows: list[dict]) -> str:
         "## The k search (`fabshell run`, without B-rep files)",
         "",
         f"Machine: {machine()}. Run: `fabshell bench run` on {time.strftime('%Y-%m-%d')}, one child "
-        "process per row, default time budget of the search (`max_seconds` = 120 s) unless stated.",
+        "process per row, rows one after another, default time budget of the search "
+        "(`max_seconds` = 120 s) and default `workers` (one per core: single merges are tried two "
+        "at a time here).",
         "",
         "### fabshell's defaults beside the paper",
         "",
@@ -468,7 +470,8 @@ def format_run_table(rows: list[dict]) -> str:
             lines.append(f"- {c}: {r['established']}")
     lines += [
         "",
-        "Time at which the search first reached each k (default tolerances, search clock):",
+        "Time at which the search first reached each k (default tolerances, wall clock since the "
+        "search began):",
         "",
     ]
     for c in cases:

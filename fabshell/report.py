@@ -265,6 +265,12 @@ def summary_markdown(man: dict, images: list[str]) -> str:
         f"({', '.join(sym['symmetries'])}); {sym['n_orbits']} orbits of faces, so k = N/g = "
         f"{sym['n_orbits']} sets are exactly congruent without any optimization.",
         f"- {man['k_established']}.",
+        *[
+            f"- Warm start: {r['note']} (k = {r['k']}, "
+            f"{'meets' if r['feasible'] else 'misses'} these tolerances)."
+            for r in man["search"]
+            if r["note"].startswith("warm start")
+        ],
         (
             f"- The tolerance that kept k from being lower: {binding_tolerance(man)}."
             if man["feasible"]

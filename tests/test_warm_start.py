@@ -75,8 +75,10 @@ def test_looser_run_starts_from_the_stricter_package(c2_48_package, tmp_path, ca
     warm = [r for r in loose["search"] if r["note"].startswith("warm start")]
     assert len(warm) == 1 and warm[0]["feasible"] and warm[0]["k"] == man["k"]
     assert loose["effective_config"]["input"]["start_from"] == str(strict.resolve())
-    # the package's design.toml re-runs it with the same start
+    # the package's design.toml re-runs it with the same start; the summary names it
     assert "start_from" in (out / "design.toml").read_text()
+    summary = (out / "report" / "summary.md").read_text()
+    assert f"Warm start: warm start from {strict}" in summary and "meets these" in summary
 
 
 def test_start_that_misses_the_tolerances_falls_back_to_the_orbits(c2_48_package, tmp_path):
