@@ -192,10 +192,10 @@ def run_one(name: str, variant: str, max_seconds: str = "") -> dict:
     shell = load_case(name)
     start = None
     prev = WARM_FROM.get(variant)
-    if prev and (_package_folder(name, prev) / "manifest.json").is_file():
+    folder = _package_folder(name, prev) if prev else None
+    if folder is not None and (folder / "manifest.json").is_file():
         from .manifest import load_manifest, warm_start_from_manifest
 
-        folder = _package_folder(name, prev)
         start = warm_start_from_manifest(load_manifest(folder), f"the {prev} run (k from {folder})")
     t = time.perf_counter()
     r = run_shell(shell, params, start=start)

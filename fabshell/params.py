@@ -151,15 +151,9 @@ class RunParameters:
         """The number of processes the k search uses (``workers``, 0 = one per core, <= 8)."""
         if self.workers:
             return int(self.workers)
-        return max(
-            1,
-            min(
-                8,
-                len(os.sched_getaffinity(0))
-                if hasattr(os, "sched_getaffinity")
-                else (os.cpu_count() or 1),
-            ),
-        )
+        affinity = getattr(os, "sched_getaffinity", None)
+        cores = len(affinity(0)) if affinity else (os.cpu_count() or 1)
+        return max(1, min(8, cores))
 
     @property
     def tolerances(self) -> Tolerances:

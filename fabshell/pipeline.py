@@ -11,7 +11,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError
 from .fairing import FairingResult, fair
 from .formfind import FormFindOptions, FormFindResult, form_find, form_find_levels
 from .geometry import diagonal_distance
@@ -171,11 +170,6 @@ def run_shell(
     timings["design_surface"] = time.perf_counter() - t
     t = time.perf_counter()
     search = MergeSearch(planar, design, sym, params, progress=progress)
-    if start is not None:
-        try:
-            search.state_from_warm_start(start)
-        except ValueError as exc:
-            raise InputError(f"cannot start the search from {start.source}: {exc}") from exc
     result = search.run(start=start)
     timings["search"] = time.perf_counter() - t
     call(progress, f"k search: k = {result.k} ({result.established[:60]}...)")

@@ -34,7 +34,7 @@ from scipy.spatial import cKDTree
 
 from .clustering import Assignment
 from .elements import BevelMode
-from .errors import format_ids
+from .errors import InputError, format_ids
 from .geometry import face_areas
 from .mesh import QuadMesh
 from .metrics import Metrics, measure
@@ -205,6 +205,7 @@ class MergeSearch:
         self.records: list[SearchRecord] = []
         self.workers = params.search_workers
         self._pool = None
+        self._orbit_sets_of = None  # (orbit labels, orbits of each set) of the last state
         self.t0 = time.perf_counter()
         e = mesh.edges
         mid = 0.5 * (mesh.vertices[e[:, 0]] + mesh.vertices[e[:, 1]])
@@ -514,30 +515,35 @@ class MergeSearch:
 
     # --------------------------------------------------------------- run
     def state_from_warm_start(self, w: WarmStart) -> SearchState:
-        """The search state of a face-level answer; ``ValueError`` naming what does not fit.
+        """The search state of a face-level answer; :class:`InputError` naming the start
+        and what does not fit.
 
         Every set must be a union of symmetry orbits with one correspondence per
         orbit (the answers of this search are), and the mesh must be this one.
         """
         s, mesh = self.sym, self.mesh
+
+        def refuse(why: str) -> InputError:
+            return InputError(f"cannot start the search from {w.source}: {why}")
+
         if w.vertices.shape != mesh.vertices.shape or len(w.labels) != mesh.n_faces:
-            raise ValueError(
+            raise refuse(
                 f"it has {len(w.labels)} faces and {len(w.vertices)} vertices, this shell "
                 f"{mesh.n_faces} and {mesh.n_vertices}"
             )
         if w.faces is not None and not np.array_equal(w.faces, mesh.faces):
-            raise ValueError("it was made on another mesh (its faces differ from this shell's)")
+            raise refuse("it was made on another mesh (its faces differ from this shell's)")
         labels = np.unique(w.labels, return_inverse=True)[1]
         k = int(labels.max()) + 1
         if w.slot_bevels.shape != (k, 4):
-            raise ValueError(f"{k} sets but bevels for {len(w.slot_bevels)}")
+            raise refuse(f"{k} sets but bevels for {len(w.slot_bevels)}")
         rep = s.orbit_rep
         lab = labels[rep]
         perm = (w.perm[rep] - s.face_shift[rep][:, None]) % 4
         a = self.assignment(lab, perm)
         bad = np.flatnonzero((a.labels != labels) | np.any(a.perm != w.perm, axis=1))
         if bad.size:
-            raise ValueError(
+            raise refuse(
                 f"faces {format_ids(bad)} are not in the set (or not in the vertex order) of "
                 "their symmetry orbit; a warm start needs an answer of this search"
             )
@@ -715,7 +721,8 @@ class MergeSearch:
                 ]
                 if not todo:
                     break
-                new = self._attempt_each(st, todo[: self.workers], "final pass")
+                todo = [self._with_mirror(st, c) for c in todo[: self.workers]]
+                new = self._attempt_each(st, todo, "final pass")
                 if new is None:
                     continue
                 st, verifying, streak, batch = new, False, 0, 2
@@ -729,24 +736,13 @@ class MergeSearch:
                 verifying = True
                 continue
             rounds += 1
-            groups, used = [], set()
-            for c in cands:
-                group = self._with_mirror(st, c)
-                sets = [int(st.orbit_label[x]) for g in group for x in (g[1], g[2])]
-                if any(x in used for x in sets):
-                    continue
-                groups.append(group)
-                used.update(sets)
-                if len(groups) >= batch:
-                    break
+            groups = self._disjoint_groups(st, cands, batch)
             n = sum(len(g) for g in groups)
             call(self.progress, f"k search: k = {st.k}, round {rounds}: {n} merges")
             if len(groups) == 1 and self.workers > 1:
                 # single merges: try the next few candidates side by side instead
-                singles = self._single_groups(st, cands, self.workers)
-                new = self._attempt_each(
-                    st, [g[0] for g in singles], f"round {rounds}", resolve=True
-                )
+                singles = self._disjoint_groups(st, cands, self.workers)
+                new = self._attempt_each(st, singles, f"round {rounds}", resolve=True)
                 st, ok, bad = (st, 0, len(singles)) if new is None else (new, 1, 0)
             else:
                 st, ok, bad = self._try_groups(st, groups, f"round {rounds}")
@@ -769,7 +765,7 @@ class MergeSearch:
         self.failed[key] = self.version
         self.tries[key] = self.tries.get(key, 0) + 1
 
-    def _single_groups(self, st: SearchState, cands, n: int) -> list:
+    def _disjoint_groups(self, st: SearchState, cands, n: int) -> list:
         """The first ``n`` candidates, each with its mirror image, sharing no set."""
         groups, used = [], set()
         for c in cands:
@@ -784,16 +780,14 @@ class MergeSearch:
         return groups
 
     def _attempt_each(
-        self, st: SearchState, cands: list, note: str, resolve: bool = False
+        self, st: SearchState, groups: list, note: str, resolve: bool = False
     ) -> SearchState | None:
-        """Try each candidate merge alone from ``st`` (side by side in the worker
-        processes); the first feasible one in order wins, the infeasible ones are
-        marked failed.  Deterministic: the order, not the clock, decides.
-        ``resolve``: recompute the correspondences first (as a round does)."""
-        groups = [self._with_mirror(st, c) for c in cands]
+        """Try each merge group (a pair and its mirror image) alone from ``st``, side by
+        side in the worker processes; the first feasible one in order wins, the
+        infeasible ones are marked failed.  Deterministic: the order, not the clock,
+        decides.  ``resolve``: recompute the correspondences first (as a round does)."""
         if resolve:
-            groups = [self._resolve_groups(st, [g]) or [g] for g in groups]
-            groups = [g[0] for g in groups]
+            groups = [(self._resolve_groups(st, [g]) or [g])[0] for g in groups]
         if len(groups) == 1 or self.workers <= 1:
             results = []
             for grp in groups:
@@ -804,11 +798,11 @@ class MergeSearch:
         else:
             results = self._parallel(st, groups, note)
         winner = None
-        for c, (new, rec) in zip(cands, results, strict=False):  # sequential: up to a success
+        for grp, (new, rec) in zip(groups, results, strict=False):  # sequential: up to a success
             if rec is not None:
                 self.records.append(rec)
             if new is None:
-                self._fail(st, c)
+                self._fail(st, grp[0])
             elif winner is None:
                 winner = new
         if winner is not None:
@@ -916,7 +910,7 @@ class MergeSearch:
 
     def _orbit_sets(self, st: SearchState) -> list[frozenset]:
         """The orbits of each set of ``st`` (cached for the last state asked about)."""
-        cached = getattr(self, "_orbit_sets_of", None)
+        cached = self._orbit_sets_of
         if cached is not None and cached[0] is st.orbit_label:
             return cached[1]
         order = np.argsort(st.orbit_label, kind="stable")

@@ -190,12 +190,16 @@ class BoundaryCurve:
         return float(t[k]), float(t[-k - 1])
 
     @cached_property
-    def _d1(self) -> BSpline:
-        return self.spline.derivative(1)
+    def _pieces(self) -> CurvePieces:
+        return CurvePieces.from_curves((self,))
 
-    @cached_property
-    def _d2(self) -> BSpline | None:
-        return self.spline.derivative(2) if self.spline.k >= 2 else None
+    def sample_parameters(self, P: np.ndarray, samples: int = 0) -> np.ndarray:
+        """``(m,)`` parameter of the nearest of ``samples`` points spread along the curve
+        (default 16 per chain vertex, at least 64): the start of the Newton iteration."""
+        lo, hi = self.t_range
+        ts = np.linspace(lo, hi, samples or max(64, 16 * len(self.vertex_ids)))
+        C = self.spline(ts)
+        return ts[np.argmin(((P[:, None, :] - C[None, :, :]) ** 2).sum(axis=2), axis=1)]
 
     def closest_points(
         self, P: np.ndarray, samples: int = 0, start: np.ndarray | None = None
@@ -203,34 +207,11 @@ class BoundaryCurve:
         """Closest curve points to ``P (m, 3)``: ``(foot points, parameters)``.
 
         A dense sampling (or ``start`` parameters, e.g. the last answer) gives
-        the start; Newton on ``|C(t) - p|^2`` refines it.
+        the start; Newton on ``|C(t) - p|^2`` (:meth:`CurvePieces.closest_points`)
+        refines it.
         """
-        lo, hi = self.t_range
-        if start is None:
-            n = samples or max(64, 16 * len(self.vertex_ids))
-            ts = np.linspace(lo, hi, n)
-            C = self.spline(ts)
-            d2 = ((P[:, None, :] - C[None, :, :]) ** 2).sum(axis=2)
-            t = ts[np.argmin(d2, axis=1)]
-        else:
-            t = np.asarray(start, float).copy()
-        d1, d2s = self._d1, self._d2
-        for _ in range(20):
-            c, dc = self.spline(t), d1(t)
-            r = c - P
-            g = np.einsum("ij,ij->i", r, dc)
-            h = np.einsum("ij,ij->i", dc, dc)
-            if d2s is not None:
-                h = h + np.einsum("ij,ij->i", r, d2s(t))
-            h = np.where(h > 1e-12, h, np.einsum("ij,ij->i", dc, dc))
-            step = -g / h
-            if self.closed:
-                t = lo + np.mod(t + step - lo, hi - lo)
-            else:
-                t = np.clip(t + step, lo, hi)
-            if np.max(np.abs(step)) < 1e-10 * (hi - lo):
-                break
-        return self.spline(t), t
+        t = self.sample_parameters(P, samples) if start is None else start
+        return self._pieces.closest_points(P, np.zeros(len(P), np.int64), t)
 
 
 @dataclass(frozen=True)
@@ -239,8 +220,9 @@ class CurvePieces:
     onto many curves at once (the optimizer asks for a few points per curve, and a
     loop over curves with general B-spline calls cost more than the arithmetic).
 
-    Segment ``g`` of curve ``owner[g]`` is ``C(t) = sum_p coef[g, p] (t - left[g])^p``
-    for ``t`` in ``[left[g], right[g]]``; ``first[c]``, ``last[c]`` its segments.
+    Curve ``c`` holds segments ``first[c] .. last[c]``; segment ``g`` is
+    ``C(t) = sum_p coef[g, p] (t - left[g])^p`` from ``left[g]`` to the next
+    segment's left end (the last one to ``hi[c]``).
     """
 
     left: np.ndarray  # (G,)
@@ -308,7 +290,7 @@ class CurvePieces:
         self, P: np.ndarray, cid: np.ndarray, start: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
         """Newton on ``|C(t) - p|^2`` from ``start`` for points ``P (m, 3)`` on curves
-        ``cid (m,)``; the same iteration as :meth:`BoundaryCurve.closest_points`."""
+        ``cid (m,)``: ``(foot points (m, 3), parameters (m,))``."""
         lo, hi, closed = self.lo[cid], self.hi[cid], self.closed[cid]
         t = np.asarray(start, float).copy()
         for _ in range(20):
@@ -451,7 +433,7 @@ class DesignSurface:
                 start = np.empty(len(cid))
                 for ci in np.unique(cid):  # first call: sample each curve for a start
                     sel = cid == ci
-                    start[sel] = self.curves[ci].closest_points(x[on_curve][sel])[1]
+                    start[sel] = self.curves[ci].sample_parameters(x[on_curve][sel])
             foot[on_curve], t = self.pieces.closest_points(x[on_curve], cid, start)
             cache["t"] = t
         return foot
