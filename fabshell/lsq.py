@@ -63,11 +63,16 @@ def levenberg_marquardt(
         J = jac(z).tocsr()
         g = J.T @ r
         H = (J.T @ J).tocsc()
-        d = H.diagonal().copy()
-        d = np.where(d > 0, d, 1.0)
+        h = H.diagonal()
+        d = np.where(h > 0, h, 1.0)
+        # A = H + diag(mu d): one matrix with the full diagonal in its pattern,
+        # whose diagonal entries are rewritten for each mu
+        A = (H + sp.identity(len(h), format="csc")).tocsc()
+        A.sort_indices()
+        diag = np.flatnonzero(A.indices == np.repeat(np.arange(len(h)), np.diff(A.indptr)))
         accepted = False
         for _ in range(12):
-            A = H + sp.diags(mu * d + 1e-12 * d.max())
+            A.data[diag] = h + mu * d + 1e-12 * d.max()
             try:
                 step = -SPDFactor(A, None).solve(g)
             except RuntimeError:

@@ -60,6 +60,7 @@ from .geometry import diagonal_distance_grad
 from .lsq import levenberg_marquardt
 from .mesh import QuadMesh, VertexTag
 from .metrics import contacts
+from .sparse import FixedPattern
 from .surface import DesignSurface
 from .symmetry import SymmetricParam, Symmetry, param_matrix
 
@@ -307,6 +308,7 @@ class CongruenceProblem:
         self.feat_weight = np.array([1, 1, 1, 1, 2, 2], float)  # diagonals count twice in F_s
         self._key = None
         self._terms = None
+        self._jac_pattern: FixedPattern | None = None
 
     # ------------------------------------------------------------ unpacking
     def vertices(self, z) -> np.ndarray:
@@ -673,32 +675,39 @@ class CongruenceProblem:
         return np.concatenate([v for _, v, _ in self._blocks(z, False)])
 
     def jacobian(self, z) -> sp.csr_matrix:
-        """Sparse Jacobian of :meth:`residuals` w.r.t. ``z``."""
-        rows_x, cols_x, vals_x = [], [], []
-        rows_z, cols_z, vals_z = [], [], []
+        """Sparse Jacobian of :meth:`residuals` w.r.t. ``z`` (its pattern is fixed for
+        the problem and assembled once, :class:`fabshell.sparse.FixedPattern`)."""
+        blocks = self._blocks(z, True)
+        vals_x, vals_z = [], []
+        for _, _, (local, _, scale, extra) in blocks:
+            vals_x.append((scale[:, None, None] * local).reshape(-1))
+            vals_z.extend(v[keep] for _, v, keep in extra)
+        if self._jac_pattern is None:
+            self._jac_pattern = self._pattern(blocks)
+        return self._jac_pattern.matrix(
+            np.concatenate(vals_x), np.concatenate(vals_z) if vals_z else np.zeros(0)
+        )
+
+    def _pattern(self, blocks) -> FixedPattern:
+        rows_x, cols_x, rows_z, cols_z = [], [], [], []
         r0 = 0
-        for _, vals, (local, ids, scale, extra) in self._blocks(z, True):
+        for _, vals, (_, ids, _, extra) in blocks:
             m, p = ids.shape
             rows_x.append(np.repeat(r0 + np.arange(m), p * 3))
             cols_x.append((3 * ids[:, :, None] + np.arange(3)).reshape(-1))
-            vals_x.append((scale[:, None, None] * local).reshape(-1))
-            for cols, v, keep in extra:
-                rows = r0 + np.arange(m)
-                rows_z.append(rows[keep])
+            for cols, _, keep in extra:
+                rows_z.append((r0 + np.arange(m))[keep])
                 cols_z.append(cols[keep])
-                vals_z.append(v[keep])
             r0 += len(vals)
-        Jx = sp.csr_matrix(
-            (np.concatenate(vals_x), (np.concatenate(rows_x), np.concatenate(cols_x))),
-            shape=(r0, 3 * self.n),
+        empty = np.zeros(0, np.int64)
+        return FixedPattern(
+            np.concatenate(rows_x),
+            np.concatenate(cols_x),
+            self.B,
+            np.concatenate(rows_z) if rows_z else empty,
+            np.concatenate(cols_z) if cols_z else empty,
+            (r0, self.nz),
         )
-        J = sp.hstack([Jx @ self.B, sp.csr_matrix((r0, self.nz - self.ny))]).tocsr()
-        if rows_z:
-            J = J + sp.csr_matrix(
-                (np.concatenate(vals_z), (np.concatenate(rows_z), np.concatenate(cols_z))),
-                shape=(r0, self.nz),
-            )
-        return J.tocsr()
 
 
 def _features(Q: np.ndarray):

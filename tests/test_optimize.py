@@ -176,3 +176,38 @@ def test_fold_guard_keeps_the_orbit_start_valid():
     prob = s._problem(a, bare, st0.orbit_label)
     bis, _ = s.measure(st0.x, a, prob.slot_bevels(prob.initial_z()))
     assert bis.folded_solids > 0
+
+
+def test_jacobian_pattern_is_reused_across_points_and_weights(rng):
+    """The pattern is built at the first point; later points (other hinges active,
+    other weights) must still give the exact Jacobian."""
+    p = problem("c2-48", 9)
+    z0 = p.initial_z()
+    p.jacobian(z0)
+    z = z0 + rng.normal(scale=0.02, size=p.nz)
+    p.lsq_weights = {"congruence": 3.0, "facing": 9.0}
+    D = directions(rng, p.nz)
+    ref = (p.jacobian(z) @ D.T).T
+    assert np.abs(fd_directional(p.residuals, z, D) - ref).max() <= 1e-6 * np.abs(ref).max()
+
+
+def test_fixed_pattern_matches_direct_assembly(rng):
+    import scipy.sparse as sp
+
+    from fabshell.sparse import FixedPattern
+
+    m, n3, ny, nz = 40, 30, 12, 20
+    B = sp.random(n3, ny, density=0.15, random_state=1, format="csr")
+    rows_x, cols_x = rng.integers(0, m, 300), rng.integers(0, n3, 300)  # duplicates included
+    rows_z, cols_z = rng.integers(0, m, 50), rng.integers(ny, nz, 50)
+    pat = FixedPattern(rows_x, cols_x, B, rows_z, cols_z, (m, nz))
+    for _ in range(2):
+        vx, vz = rng.normal(size=300), rng.normal(size=50)
+        vx[:100] = 0.0  # entries switched off keep the pattern valid
+        Jx = sp.csr_matrix((vx, (rows_x, cols_x)), shape=(m, n3))
+        ref = sp.hstack([Jx @ B, sp.csr_matrix((m, nz - ny))]) + sp.csr_matrix(
+            (vz, (rows_z, cols_z)), shape=(m, nz)
+        )
+        J = pat.matrix(vx, vz)
+        assert J.has_canonical_format
+        assert np.allclose(J.toarray(), ref.toarray(), atol=1e-14)
