@@ -112,6 +112,7 @@ def build_manifest(r) -> dict:
         "reduction": 1.0 - k / mesh.n_faces,
         "set_sizes": sizes,
         "k_established": r.search.established,
+        "k_final_pass": r.search.extra.get("final_pass"),
         "feasible": bool(r.metrics.feasible),
         "failing": r.metrics.failing(),
         "metrics": metrics,

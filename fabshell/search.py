@@ -15,9 +15,12 @@ Strategy -- merge from the symmetry orbits, with warm starts:
    the next one is twice as large; if not, the merged sets where the
    violations are (or half the batch) are split again and the rest retried.
    A pair that fails alone is not tried again in this pass.
-3. When no pair is left, every remaining candidate pair is tried once more,
-   alone, from the final geometry; if none succeeds, k_min is established as
-   "k_min feasible; each of the P merges to k_min - 1 tried and infeasible".
+3. When no pair is left, every set is paired with its two nearest sets and
+   each pair not yet failed on the final geometry is tried once more, alone;
+   while time is left the pass widens (4, 8, ... nearest, up to every pair of
+   sets).  If none succeeds, k_min is established as "k_min feasible; each of
+   the P merges to k_min - 1 (each set with its R nearest, or every pair)
+   tried and infeasible".  A success resumes the batches.
 
 Every attempt is recorded (k, feasible, every metric, seconds): the
 convergence curves of the paper's Figs. 10-12.  k never rises above N/g,
@@ -639,10 +642,16 @@ class MergeSearch:
                     f"the warm start ({start.source}, k = {warm.k}; the search from the orbits "
                     f"had reached k = {orbits_k})"
                 )
-        final = self.candidates(st, {}, self.verify_neighbors)
+        final = self.candidates(st, {}, self.reach)
         n_cand = len(final)
         n_final = sum(
             1 for c in final if self.failed.get(self._pair_key(st, c), -1) == self.version
+        )
+        every_pair = self.reach >= st.k - 1
+        reach = (
+            "every pair of sets"
+            if every_pair
+            else f"each set with its {self.reach} nearest sets in shape"
         )
         a = self.assignment(st.orbit_label, st.orbit_perm)
         metrics, ms = self.measure(st.x, a, st.slot_bevels, chord=True)
@@ -657,8 +666,8 @@ class MergeSearch:
         elif out_of_time:
             est = (
                 f"time budget of {budget:.0f} s reached at k = {st.k} (feasible): k_min <= {st.k}; "
-                f"{n_final} of the {n_cand} candidate merges to k = {st.k - 1} were tried from the "
-                "final geometry, all infeasible; the rest were not tried"
+                f"{n_final} of the {n_cand} candidate merges to k = {st.k - 1} ({reach}) were "
+                "tried from the final geometry, all infeasible; the rest were not tried"
             )
             if self.warm_start and self.warm_start["used"]:
                 est += f" (merged on from {origin})"
@@ -671,10 +680,20 @@ class MergeSearch:
             est = (
                 f"k_min = {st.k}, reached by merging from {origin} "
                 f"in {rounds} rounds; at k = {st.k} every one of the {n_final} candidate "
-                f"merges to k = {st.k - 1} (each set with its {self.verify_neighbors} nearest sets in "
-                "shape) was tried from the final geometry and none met every tolerance (the "
-                "smallest k of this search: other partitions into fewer sets are not ruled out)"
+                f"merges to k = {st.k - 1} ({reach}) was tried from the final geometry and none "
+                "met every tolerance (the smallest k of this search: "
+                + (
+                    "no merge of two of its sets works from this geometry; other partitions into "
+                    "fewer sets are not ruled out)"
+                    if every_pair
+                    else "other partitions into fewer sets are not ruled out)"
+                )
             )
+        final_pass = {
+            "reach": "all" if every_pair else self.reach,
+            "candidates": n_cand,
+            "tried_infeasible": n_final,
+        }
         return SearchResult(
             state=st,
             assignment=a,
@@ -686,7 +705,8 @@ class MergeSearch:
             seconds=time.perf_counter() - t_start,
             n_orbits=self.sym.n_orbits,
             rounds=rounds,
-            extra={"warm_start": self.warm_start} if self.warm_start else {},
+            extra={"final_pass": final_pass}
+            | ({"warm_start": self.warm_start} if self.warm_start else {}),
         )
 
     def _merge(self, st: SearchState, switch: tuple[float, int] | None = None):
@@ -704,6 +724,7 @@ class MergeSearch:
         streak = 0  # failed attempts since the last success
         out_of_time = False
         verifying = False
+        self.reach = self.verify_neighbors
         while True:
             now = time.perf_counter()
             if now > self.deadline:
@@ -716,16 +737,26 @@ class MergeSearch:
                 # test that establishes k_min (a success resumes the batches)
                 todo = [
                     c
-                    for c in self.candidates(st, {}, self.verify_neighbors)
+                    for c in self.candidates(st, {}, self.reach)
                     if self.failed.get(self._pair_key(st, c), -1) != self.version
                 ]
                 if not todo:
-                    break
+                    if self.reach >= st.k - 1:
+                        break
+                    # time is left: widen the test, up to every pair of sets
+                    self.reach = min(2 * self.reach, st.k - 1)
+                    call(
+                        self.progress,
+                        f"k search: k = {st.k}, final pass widened to each set with its "
+                        f"{self.reach} nearest",
+                    )
+                    continue
                 todo = [self._with_mirror(st, c) for c in todo[: self.workers]]
-                new = self._attempt_each(st, todo, "final pass")
+                new = self._attempt_each(st, todo, f"final pass ({self.reach} nearest)")
                 if new is None:
                     continue
                 st, verifying, streak, batch = new, False, 0, 2
+                self.reach = self.verify_neighbors
                 continue
             cands = [
                 c

@@ -37,3 +37,30 @@ def test_one_worker_has_no_pool():
     r = s.run()
     assert r.feasible and not any("side by side" in rec.note for rec in r.records)
     assert s._pool is None
+
+
+def test_search_with_time_left_tries_every_pair_of_sets():
+    """c2-48 finishes well inside its budget, so the final pass widens to every pair
+    of sets: the count of pairs it reports is checked against the sets themselves
+    (pairs that are mirror images of each other count once), and every one of them
+    has an infeasible attempt on record."""
+    s = _search(1)
+    r = s.run()
+    fp = r.extra["final_pass"]
+    assert r.feasible and fp["reach"] == "all" and "every pair of sets" in r.established
+    lab = r.state.orbit_label
+    mo = s.sym.mirror_orbit
+    sets = [frozenset(np.flatnonzero(lab == i).tolist()) for i in range(r.k)]
+    index = {m: i for i, m in enumerate(sets)}
+    mirror = [index[frozenset(mo[list(m)].tolist())] for m in sets]
+    pairs = {
+        min(frozenset((a, b)), frozenset((mirror[a], mirror[b])), key=sorted)
+        for a in range(r.k)
+        for b in range(a + 1, r.k)
+    }
+    assert fp["candidates"] == fp["tried_infeasible"] == len(pairs)
+    last = max(i for i, rec in enumerate(r.records) if rec.feasible)
+    assert r.records[last].k == r.k
+    after = r.records[last + 1 :]  # every attempt after the last merge kept fails
+    assert any(rec.note.startswith("final pass") for rec in after)
+    assert not any(rec.feasible for rec in after)
