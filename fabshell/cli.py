@@ -63,6 +63,14 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
     )
     g.add_argument("--seed", type=int, help="seed of the clustering (0)")
     g.add_argument(
+        "--no-fairing",
+        dest="fairing",
+        action="store_false",
+        default=None,
+        help="keep the form-found shell even when its faces tilt over 0.35 rad from the "
+        "design surface (default: fair it)",
+    )
+    g.add_argument(
         "--allow-flip",
         action="store_true",
         default=None,
@@ -554,6 +562,7 @@ def parameter_table() -> str:
                 "solver": "newton, dr",
                 "level": "0 to 8",
                 "allow_flip": "true, false",
+                "fairing": "true, false",
                 "formfound": "true, false",
                 "brep": "true, false",
                 "rise_m": "> 0",

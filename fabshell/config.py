@@ -54,6 +54,7 @@ OUTPUT_KEYS = {
     "brep": (True, "write the STEP/IGES files"),
 }
 RUN_SECTIONS = {
+    "shape": ["fairing"],
     "elements": ["thickness_m", "bevel_mode"],
     "tolerances": [
         "criteria",

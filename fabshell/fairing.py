@@ -57,10 +57,12 @@ class FairingResult:
     max_move_m: float
     seconds: float
     trigger_rad: float = TRIGGER_RAD
+    disabled: bool = False  # fairing = false: measured, not applied
 
     def to_dict(self) -> dict:
         return {
             "applied": self.applied,
+            "disabled": self.disabled,
             "orientation_before_rad": self.orientation_before_rad,
             "orientation_after_rad": self.orientation_after_rad,
             "faces_over_trigger": self.faces_over_trigger,
@@ -85,6 +87,7 @@ def fair(
     trigger_rad: float = TRIGGER_RAD,
     target_rad: float = TARGET_RAD,
     factors: tuple[float, ...] = SPACING_FACTORS,
+    enabled: bool = True,
     progress=None,
 ) -> FairingResult:
     """Fair the form-found shell if a face of its planarization ``planar`` tilts more
@@ -94,14 +97,26 @@ def fair(
     Fairing the form-found mesh, not the planar one, matters: vertical moves of a
     planar-quad mesh break the conjugate layout its faces need to be planar, and
     re-planarizing it moved vertices by metres on a creased c2-768.
+
+    ``enabled=False`` (``fairing = false``): the tilt is measured and reported,
+    the shell is kept as it is (``applied`` false, ``disabled`` true).
     """
     t0 = time.perf_counter()
     before = orientations(planar)
     worst0 = float(before.max())
     over = int(np.sum(before > trigger_rad))
-    if worst0 <= trigger_rad:
+    if worst0 <= trigger_rad or not enabled:
         return FairingResult(
-            planar, False, worst0, worst0, 0, None, 0.0, time.perf_counter() - t0, trigger_rad
+            planar,
+            False,
+            worst0,
+            worst0,
+            over,
+            None,
+            0.0,
+            time.perf_counter() - t0,
+            trigger_rad,
+            disabled=not enabled,
         )
     call(progress, f"fairing: {over} faces tilt more than {trigger_rad} rad (worst {worst0:.2f})")
     x0 = relaxed.vertices

@@ -42,6 +42,14 @@ class Tolerances:
 # (default, low, high, unit, help) for every run parameter; the template of
 # `fabshell init` and the validation share this table.
 PARAMETERS: dict[str, tuple] = {
+    "fairing": (
+        True,
+        None,
+        None,
+        "",
+        "when planar faces tilt over 0.35 rad from the design surface, fair the form-found "
+        "shell and planarize again (false: keep the shell as form-found)",
+    ),
     "thickness_m": (0.10, 1e-3, 2.0, "m", "element thickness tau"),
     "bevel_mode": ("mold", None, None, "", "mold (one bevel per cluster edge slot), prism, exact"),
     "tol_congruence_mm": (1.0, 1e-3, 1000.0, "mm", "congruence of every solid vertex to its mold"),
@@ -89,6 +97,7 @@ PARAMETERS: dict[str, tuple] = {
 class RunParameters:
     """Everything ``fabshell run`` takes besides the input shell (see :data:`PARAMETERS`)."""
 
+    fairing: bool = True
     thickness_m: float = 0.10
     bevel_mode: BevelMode = BevelMode.MOLD
     tol_congruence_mm: float = 1.0

@@ -155,7 +155,8 @@ def run_shell(
         planar = stage.planar.mesh
         timings["formfind"] = stage.relaxed.seconds
         timings["planarize"] = stage.planar.seconds
-    fairing = fair(shell.mesh if formfound else stage.relaxed.mesh, planar, progress=progress)
+    relaxed = shell.mesh if formfound else stage.relaxed.mesh
+    fairing = fair(relaxed, planar, enabled=params.fairing, progress=progress)
     planar = fairing.mesh
     timings["fairing"] = fairing.seconds
     t = time.perf_counter()

@@ -256,6 +256,13 @@ def summary_markdown(man: dict, images: list[str]) -> str:
             f"tilt {fairing['orientation_after_rad']:.2f} rad, vertices moved up to "
             f"{fairing['max_move_m']:.3f} m from the planarized form-found shell.",
         ]
+    elif fairing.get("disabled") and fairing.get("faces_over_trigger"):
+        lines += [
+            "",
+            f"**Fairing was off** (`fairing = false`): {fairing['faces_over_trigger']} planarized "
+            f"faces tilt more than {fairing['trigger_rad']} rad from the design surface (worst "
+            f"{fairing['orientation_before_rad']:.2f} rad); the shell was kept as form-found.",
+        ]
     sym = man["symmetry"]
     lines += [
         "",

@@ -36,3 +36,26 @@ def test_creases_of_a_form_found_shell_are_faired():
     moved = np.linalg.norm(r.mesh.vertices - planar.vertices, axis=1).max()
     assert r.max_move_m == moved > 0
     assert r.to_dict()["trigger_rad"] == 0.25
+
+
+def test_fairing_switched_off_keeps_the_shell_and_says_so():
+    st = formfound("c2-3072")
+    planar = st.planar.mesh
+    before = orientations(planar)
+    r = fair(st.relaxed.mesh, planar, trigger_rad=0.25, target_rad=0.25, enabled=False)
+    assert not r.applied and r.disabled and r.mesh is planar and r.max_move_m == 0.0
+    assert r.faces_over_trigger == int(np.sum(before > 0.25)) > 0
+    assert r.to_dict()["disabled"] is True
+
+
+def test_no_fairing_option_reaches_the_parameters(tmp_path):
+    from fabshell.cli import _run_parameters, build_parser
+    from fabshell.config import read_config, run_values
+    from fabshell.params import RunParameters
+
+    args = build_parser().parse_args(["run", "c2-48", "--no-fairing"])
+    assert _run_parameters(args).fairing is False
+    assert _run_parameters(build_parser().parse_args(["run", "c2-48"])).fairing is True
+    f = tmp_path / "design.toml"
+    f.write_text("[shape]\nfairing = false\n")
+    assert RunParameters.from_dict(run_values(read_config(f)), str(f)).fairing is False
