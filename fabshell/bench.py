@@ -477,9 +477,11 @@ def format_run_table(rows: list[dict]) -> str:
     for c in cases:
         r = by.get((c, "default"))
         if r:
-            tl = ", ".join(
-                f"{k}@{t}s" for k, t in r["timeline"][:: max(1, len(r["timeline"]) // 12)]
-            )
+            full = r["timeline"]
+            shown = full[:: max(1, len(full) // 12)]
+            if full and shown[-1] != full[-1]:  # always show where it ended
+                shown.append(full[-1])
+            tl = ", ".join(f"{k}@{t}s" for k, t in shown)
             lines.append(f"- {c}: {tl}")
     return "\n".join(lines)
 
