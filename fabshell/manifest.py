@@ -191,4 +191,6 @@ def warm_start_from_manifest(doc: dict, source: str):
         raise InspectionError(f"{source}: the manifest cannot start a search ({exc})") from exc
     if perm.shape != (len(elements), 4) or bevels.shape != (len(doc["clusters"]), 4):
         raise InspectionError(f"{source}: mold_vertex_of or bevels_rad are not 4 per element/mold")
-    return WarmStart(labels, perm, vertices, bevels, source, faces)
+    fairing = doc.get("fairing")
+    faired = bool(fairing.get("applied")) if isinstance(fairing, dict) else None
+    return WarmStart(labels, perm, vertices, bevels, source, faces, faired)

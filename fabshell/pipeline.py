@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import InputError
 from .fairing import FairingResult, fair
 from .formfind import FormFindOptions, FormFindResult, form_find, form_find_levels
 from .geometry import diagonal_distance
@@ -159,6 +160,17 @@ def run_shell(
     fairing = fair(relaxed, planar, enabled=params.fairing, progress=progress)
     planar = fairing.mesh
     timings["fairing"] = fairing.seconds
+    if start is not None and start.faired is not None and start.faired != fairing.applied:
+        # its vertices lie on another shell than this run's
+        raise InputError(
+            f"cannot start the search from {start.source}: it was made on the "
+            + (
+                "faired shell and this run keeps the shell as form-found"
+                + (" (fairing = false)" if not params.fairing else "")
+                if start.faired
+                else "shell as form-found and this run fairs it"
+            )
+        )
     t = time.perf_counter()
     sym = detect_symmetry(planar)
     planar = symmetrize(planar, sym)

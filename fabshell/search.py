@@ -117,6 +117,7 @@ class WarmStart:
     slot_bevels: np.ndarray
     source: str
     faces: np.ndarray | None = None  # (N, 4) the mesh it was made on, checked when given
+    faired: bool | None = None  # whether its shell was faired (None: not recorded)
 
 
 @dataclass(frozen=True)

@@ -110,3 +110,24 @@ def test_start_from_another_mesh_is_an_input_error(c2_48_package, tmp_path, caps
     code = main(["run", "c2-48", "--start-from", str(tmp_path / "nothing"), "--out", str(out)])
     err = capsys.readouterr().err
     assert code == 2 and "--start-from" in err and not out.exists()
+
+
+def test_start_made_on_a_faired_shell_is_refused_by_an_unfaired_run(
+    c2_48_package, tmp_path, capsys
+):
+    """A package records whether its shell was faired; its vertices lie on that shell, so a
+    run on the other shell refuses it by name and writes nothing."""
+    _, strict, _ = c2_48_package
+    faired = tmp_path / "faired"
+    shutil.copytree(strict, faired, ignore=shutil.ignore_patterns("*.step", "*.igs"))
+    doc = json.loads((faired / "manifest.json").read_text())
+    assert doc["fairing"]["applied"] is False  # c2-48 is not creased
+    assert warm_start_from_manifest(doc, "x").faired is False
+    doc["fairing"]["applied"] = True
+    (faired / "manifest.json").write_text(json.dumps(doc))
+    out = tmp_path / "never"
+    args = ["run", "c2-48", "--no-fairing", "--start-from", str(faired), "--out", str(out)]
+    code = main([*args, "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and "faired shell" in err and "fairing = false" in err and str(faired) in err
+    assert not out.exists()
