@@ -210,6 +210,7 @@ class MergeSearch:
         self.workers = params.search_workers
         self._pool = None
         self._orbit_sets_of = None  # (orbit labels, orbits of each set) of the last state
+        self.reach = self.verify_neighbors  # nearest sets per set in the final pass (widens)
         self.t0 = time.perf_counter()
         e = mesh.edges
         mid = 0.5 * (mesh.vertices[e[:, 0]] + mesh.vertices[e[:, 1]])
