@@ -105,19 +105,15 @@ def fair(
     before = orientations(planar)
     worst0 = float(before.max())
     over = int(np.sum(before > trigger_rad))
-    if worst0 <= trigger_rad or not enabled:
+
+    def kept() -> FairingResult:  # the shell as it was
+        seconds = time.perf_counter() - t0
         return FairingResult(
-            planar,
-            False,
-            worst0,
-            worst0,
-            over,
-            None,
-            0.0,
-            time.perf_counter() - t0,
-            trigger_rad,
-            disabled=not enabled,
+            planar, False, worst0, worst0, over, None, 0.0, seconds, trigger_rad, not enabled
         )
+
+    if worst0 <= trigger_rad or not enabled:
+        return kept()
     call(progress, f"fairing: {over} faces tilt more than {trigger_rad} rad (worst {worst0:.2f})")
     x0 = relaxed.vertices
     e = relaxed.edges
@@ -140,9 +136,7 @@ def fair(
             break
     faired, worst, factor = best
     if worst >= worst0:  # nothing better: keep the shell as it was
-        return FairingResult(
-            planar, False, worst0, worst0, over, None, 0.0, time.perf_counter() - t0, trigger_rad
-        )
+        return kept()
     move = float(np.max(np.linalg.norm(faired.vertices - planar.vertices, axis=1)))
     seconds = time.perf_counter() - t0
     return FairingResult(faired, True, worst0, worst, over, factor, move, seconds, trigger_rad)

@@ -162,15 +162,12 @@ def run_shell(
     timings["fairing"] = fairing.seconds
     if start is not None and start.faired is not None and start.faired != fairing.applied:
         # its vertices lie on another shell than this run's
-        raise InputError(
-            f"cannot start the search from {start.source}: it was made on the "
-            + (
-                "faired shell and this run keeps the shell as form-found"
-                + (" (fairing = false)" if not params.fairing else "")
-                if start.faired
-                else "shell as form-found and this run fairs it"
-            )
-        )
+        if start.faired:
+            why = "the faired shell and this run keeps the shell as form-found"
+            why += "" if params.fairing else " (fairing = false)"
+        else:
+            why = "the shell as form-found and this run fairs it"
+        raise InputError(f"cannot start the search from {start.source}: it was made on {why}")
     t = time.perf_counter()
     sym = detect_symmetry(planar)
     planar = symmetrize(planar, sym)

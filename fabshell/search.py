@@ -684,12 +684,8 @@ class MergeSearch:
                 f"in {rounds} rounds; at k = {st.k} every one of the {n_final} candidate "
                 f"merges to k = {st.k - 1} ({reach}) was tried from the final geometry and none "
                 "met every tolerance (the smallest k of this search: "
-                + (
-                    "no merge of two of its sets works from this geometry; other partitions into "
-                    "fewer sets are not ruled out)"
-                    if every_pair
-                    else "other partitions into fewer sets are not ruled out)"
-                )
+                + ("no merge of two of its sets works from this geometry; " if every_pair else "")
+                + "other partitions into fewer sets are not ruled out)"
             )
         final_pass = {
             "reach": "all" if every_pair else self.reach,
