@@ -459,7 +459,7 @@ class MergeSearch:
             metrics, bevels = self.measure_unfolded(prob, res.vertices, a, bevels)
         except np.linalg.LinAlgError:  # the failed geometry has degenerate elements
             metrics = None
-        ok = res.feasible and metrics is not None and metrics.feasible
+        ok = self.keeps(metrics, res.worst)
         if metrics is None:
             self.records.append(
                 SearchRecord(
@@ -488,6 +488,16 @@ class MergeSearch:
         if ok:
             return SearchState(lab, perm, res.vertices, bevels), metrics, (prob, res, a)
         return None, metrics, (prob, res, a)
+
+    @staticmethod
+    def keeps(metrics: Metrics | None, worst: dict[str, float]) -> bool:
+        """Whether an attempt's result is kept: on the independent measure of its
+        element vertices against the reported tolerances (SPEC §7), not on the
+        optimizer's internal targets (``worst``, scaled violations), which lie
+        inside those tolerances, so a point that misses a margin but meets every
+        tolerance is a result.  The collapse guard ("area": each face keeps
+        ``min_area_ratio`` of its area) has no reported tolerance and must hold."""
+        return metrics is not None and metrics.feasible and worst.get("area", 0.0) <= 1.0
 
     def implicated(
         self, st: SearchState, prob: CongruenceProblem, res, a: Assignment, pairs

@@ -64,3 +64,44 @@ def test_search_with_time_left_tries_every_pair_of_sets():
     after = r.records[last + 1 :]  # every attempt after the last merge kept fails
     assert any(rec.note.startswith("final pass") for rec in after)
     assert not any(rec.feasible for rec in after)
+
+
+def test_a_merge_is_kept_on_the_measured_tolerances_not_the_internal_targets():
+    """The rule that keeps an attempt reads the metrics measured from its element
+    vertices (and the collapse guard), not the optimizer's internal targets, which
+    lie inside the reported tolerances; every attempt of a search follows it."""
+    s = _search(1)
+    s.deadline = float("inf")
+    st = s.initial_state()
+    groups = s._disjoint_groups(st, s.candidates(st, {}), 6)
+    # one merge alone, and all of them at once (12 sets to at most 6: too many)
+    results = [s.attempt(st, groups[0], "test"), s.attempt(st, sum(groups, []), "test")]
+    good = [(m, res) for new, m, (_, res, _) in results if new is not None]
+    bad = [m for new, m, _ in results if new is None and m is not None]
+    assert good and bad
+    m, res = good[0]
+    assert m.feasible and s.keeps(m, res.worst)
+    # the same point, as if it had missed an internal target by a margin: still kept
+    missed = dict(res.worst) | {"surface": 1.05, "congruence": 1.6}
+    assert s.keeps(m, missed)
+    assert not s.keeps(m, dict(res.worst) | {"area": 1.01})  # collapsing faces: never
+    assert not any(s.keeps(mb, res.worst) for mb in bad)  # a failed measure: never
+    # every attempt of a whole search: feasible on record only when its measured
+    # values meet the reported tolerances, infeasible only for a measured reason
+    t = s.params.tolerances
+    limits = {
+        "volume_spread": t.volume_spread,
+        "congruence_error_mm": t.congruence_mm,
+        "facing_deviation_rad": t.facing_rad,
+        "surface_deviation_m": t.surface_m,
+        "planarity_mm": t.planar_mm,
+    }
+    r = _search(1).run()
+    assert len(r.records) > 10
+    for rec in r.records[1:]:
+        within = all(rec.metrics[name] <= tol for name, tol in limits.items())
+        guard = rec.optimizer_worst.get("area", 0.0) <= 1.0
+        if rec.feasible:
+            assert within and guard
+        else:
+            assert not within or not guard or "degenerate" in rec.note
