@@ -67,10 +67,18 @@ class SearchRecord:
     note: str
     optimizer_worst: dict = field(default_factory=dict)
     at_s: float = float("nan")  # wall clock since the search began, when the attempt ended
+    measured_binding: str | None = None  # the reported tolerance missed by the most
 
     @property
     def binding(self) -> str | None:
-        """The tolerance the optimizer missed by the most (None when all were met)."""
+        """What failed an infeasible attempt: the reported tolerance its measured
+        metrics missed by the most (value / tolerance), else — every one met —
+        the internal target the optimizer missed by the most (the collapse guard,
+        say); None for a kept attempt."""
+        if self.feasible:
+            return None
+        if self.measured_binding is not None:
+            return self.measured_binding
         bad = {k: v for k, v in self.optimizer_worst.items() if v > 1.0}
         return max(bad, key=bad.get) if bad else None
 
@@ -329,6 +337,13 @@ class MergeSearch:
         )
 
     def _record(self, k, feasible, metrics: Metrics | None, t, merges, note, worst=None):
+        missed = {}
+        if metrics is not None:
+            missed = {
+                name: m.value / m.tolerance
+                for name, m in metrics.tolerance_metrics().items()
+                if not m.passed and m.tolerance
+            }
         self.records.append(
             SearchRecord(
                 int(k),
@@ -339,6 +354,7 @@ class MergeSearch:
                 note,
                 {key: float(v) for key, v in (worst or {}).items()},
                 time.perf_counter() - self.t0,
+                max(missed, key=missed.get) if missed else None,
             )
         )
 

@@ -102,6 +102,9 @@ def test_a_merge_is_kept_on_the_measured_tolerances_not_the_internal_targets():
         within = all(rec.metrics[name] <= tol for name, tol in limits.items())
         guard = rec.optimizer_worst.get("area", 0.0) <= 1.0
         if rec.feasible:
-            assert within and guard
+            assert within and guard and rec.binding is None
         else:
             assert not within or not guard or "degenerate" in rec.note
+            if not within:  # what failed it: the measured metric missed by the most
+                ratio = {n: rec.metrics[n] / tol for n, tol in limits.items()}
+                assert rec.binding == max(ratio, key=ratio.get)
