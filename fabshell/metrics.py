@@ -183,6 +183,15 @@ class Metrics:
             bad.append("degenerate faces")
         return bad
 
+    def most_missed(self) -> str | None:
+        """The failing tolerance with the largest value / tolerance (None: all met)."""
+        ratio = {
+            k: m.value / m.tolerance
+            for k, m in self.tolerance_metrics().items()
+            if not m.passed and m.tolerance
+        }
+        return max(ratio, key=ratio.get) if ratio else None
+
     def to_dict(self) -> dict:
         d = {
             name: getattr(self, name).to_dict()

@@ -337,13 +337,6 @@ class MergeSearch:
         )
 
     def _record(self, k, feasible, metrics: Metrics | None, t, merges, note, worst=None):
-        missed = {}
-        if metrics is not None:
-            missed = {
-                name: m.value / m.tolerance
-                for name, m in metrics.tolerance_metrics().items()
-                if not m.passed and m.tolerance
-            }
         self.records.append(
             SearchRecord(
                 int(k),
@@ -354,7 +347,7 @@ class MergeSearch:
                 note,
                 {key: float(v) for key, v in (worst or {}).items()},
                 time.perf_counter() - self.t0,
-                max(missed, key=missed.get) if missed else None,
+                metrics.most_missed() if metrics else None,
             )
         )
 
