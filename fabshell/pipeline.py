@@ -203,7 +203,7 @@ def run_shell(
     if prob.opt.max_evaluations > 0:
         res = optimize(prob, z0, progress)
         m_new, b_new = search.measure_unfolded(prob, res.vertices, a, res.bevels)
-        accepted = res.feasible and m_new.feasible
+        accepted = search.keeps(m_new, res.worst)  # the rule of the search
         polish.update(
             objective_after=res.objective, evaluations=res.nlopt_evaluations, accepted=accepted
         )

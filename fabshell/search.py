@@ -469,6 +469,11 @@ class MergeSearch:
         except np.linalg.LinAlgError:  # the failed geometry has degenerate elements
             metrics = None
         ok = self.keeps(metrics, res.worst)
+        if not ok and metrics is not None and self._bevels_may_rescue(metrics, res.worst):
+            m_lp, b_lp = self.minimax_rescue(prob, res.vertices, a)
+            if m_lp is not None and self.keeps(m_lp, res.worst):
+                metrics, bevels, ok = m_lp, b_lp, True
+                note += " (minimax bevels)"
         if metrics is None:
             self.records.append(
                 SearchRecord(
@@ -497,6 +502,32 @@ class MergeSearch:
         if ok:
             return SearchState(lab, perm, res.vertices, bevels), metrics, (prob, res, a)
         return None, metrics, (prob, res, a)
+
+    def _bevels_may_rescue(self, metrics: Metrics, worst: dict[str, float]) -> bool:
+        """Whether facing is the only thing a result misses, so that better bevels
+        alone could make it a result (mold bevels: the bevels move no vertex)."""
+        return (
+            self.mode is BevelMode.MOLD
+            and metrics.failing() == ["facing_deviation_rad"]
+            and worst.get("area", 0.0) <= 1.0
+        )
+
+    def minimax_rescue(
+        self, prob: CongruenceProblem, x: np.ndarray, a: Assignment
+    ) -> tuple[Metrics | None, np.ndarray | None]:
+        """Metrics of ``x`` with the bevels that minimise its largest facing deviation.
+
+        The least squares weigh every contact's facing residual in a sum, so a
+        point whose geometry admits bevels within the facing tolerance can end
+        just above it; the minimax LP (:func:`fabshell.optimize.minimax_bevels`,
+        fold-guarded) finds those bevels for the fixed vertices in ~0.1 s at
+        N = 768.  Returns ``(None, None)`` when the LP fails.
+        """
+        b_lp, _ = minimax_bevels(prob, x, self.params.thickness_m)
+        if b_lp is None:
+            return None, None
+        m_lp, _ = self.measure(x, a, b_lp)
+        return m_lp, b_lp
 
     @staticmethod
     def keeps(metrics: Metrics | None, worst: dict[str, float]) -> bool:

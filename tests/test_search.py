@@ -108,3 +108,28 @@ def test_a_merge_is_kept_on_the_measured_tolerances_not_the_internal_targets():
             if not within:  # what failed it: the measured metric missed by the most
                 ratio = {n: rec.metrics[n] / tol for n, tol in limits.items()}
                 assert rec.binding == max(ratio, key=ratio.get)
+
+
+def test_bevels_that_miss_only_facing_are_replaced_by_the_minimax_bevels():
+    """A result whose geometry admits bevels within the facing tolerance but whose
+    bevels miss it is rescued by the minimax LP: measured again on the solids, it
+    meets every tolerance, with a facing deviation no larger than the kept one's."""
+    s = _search(1)
+    s.deadline = float("inf")
+    st = s.initial_state()
+    groups = s._disjoint_groups(st, s.candidates(st, {}), 1)
+    new, m, (prob, res, a) = s.attempt(st, groups[0], "test")
+    assert new is not None and m.feasible
+    # every bevel 0.06 rad steeper: each contact's two side faces 0.12 rad apart,
+    # a facing deviation (half of it) of 0.06 rad against the tolerance of 0.035
+    tilted = new.slot_bevels + 0.06
+    m_bad, _ = s.measure(new.x, a, tilted)
+    assert m_bad.failing() == ["facing_deviation_rad"]
+    assert m_bad.facing_deviation_rad.value > s.params.tolerances.facing_rad
+    assert s._bevels_may_rescue(m_bad, res.worst)
+    m_lp, b_lp = s.minimax_rescue(prob, new.x, a)
+    assert m_lp.feasible and s.keeps(m_lp, res.worst)
+    assert m_lp.facing_deviation_rad.value <= m.facing_deviation_rad.value + 1e-9
+    assert b_lp.shape == new.slot_bevels.shape
+    # a result failing something bevels cannot change is not offered to the LP
+    assert not s._bevels_may_rescue(m_bad, dict(res.worst) | {"area": 1.5})
