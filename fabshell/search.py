@@ -285,11 +285,9 @@ class MergeSearch:
         """
         metrics, _ = self.measure(x, a, slot_bevels)
         if metrics.folded_solids and self.mode is BevelMode.MOLD:
-            b_lp, _ = minimax_bevels(prob, x, self.params.thickness_m)
-            if b_lp is not None:
-                m_lp, _ = self.measure(x, a, b_lp)
-                if m_lp.folded_solids < metrics.folded_solids:
-                    return m_lp, b_lp
+            m_lp, b_lp = self.minimax_rescue(prob, x, a)
+            if m_lp is not None and m_lp.folded_solids < metrics.folded_solids:
+                return m_lp, b_lp
         return metrics, slot_bevels
 
     def _problem(
@@ -515,13 +513,15 @@ class MergeSearch:
     def minimax_rescue(
         self, prob: CongruenceProblem, x: np.ndarray, a: Assignment
     ) -> tuple[Metrics | None, np.ndarray | None]:
-        """Metrics of ``x`` with the bevels that minimise its largest facing deviation.
+        """Metrics of ``x`` with the bevels that minimise its largest facing deviation,
+        and those bevels: the minimax LP (:func:`fabshell.optimize.minimax_bevels`,
+        fold-guarded, nearest the bisectors), ~0.1 s at N = 768.
 
-        The least squares weigh every contact's facing residual in a sum, so a
-        point whose geometry admits bevels within the facing tolerance can end
-        just above it; the minimax LP (:func:`fabshell.optimize.minimax_bevels`,
-        fold-guarded) finds those bevels for the fixed vertices in ~0.1 s at
-        N = 768.  Returns ``(None, None)`` when the LP fails.
+        The fallback for bevels that fold solids (:meth:`measure_unfolded`) and for
+        results that miss only facing: the least squares weigh every contact's
+        facing residual in a sum, so a point whose geometry admits bevels within
+        the facing tolerance can end just above it.  ``(None, None)`` when the LP
+        fails.
         """
         b_lp, _ = minimax_bevels(prob, x, self.params.thickness_m)
         if b_lp is None:
