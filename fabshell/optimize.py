@@ -116,6 +116,15 @@ class OptimizeOptions:
     w_facing: float = 1.0
     polish: bool = False
     move_bound_factor: float = 0.5  # |displacement| bound in nlopt, x mean edge length
+    # Give up on a point that stays far from feasible.  ``give_up_limits``: per
+    # block, the worst scaled violation (units of CongruenceProblem.worst) at
+    # which the point just meets its *reported* tolerance; ``give_up_schedule``:
+    # ``(steps, times)``: once the least-squares phase has taken ``steps``
+    # steps, it stops if every point so far missed some reported tolerance by
+    # more than ``times`` (empty: never).  The search's attempts use it: most
+    # of them fail, and the hopeless ones are plain after a few steps.
+    give_up_limits: tuple[tuple[str, float], ...] = ()
+    give_up_schedule: tuple[tuple[int, float], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -131,6 +140,7 @@ class OptimizeResult:
     seconds: float
     status: str
     z: np.ndarray = field(repr=False, default=None)
+    gave_up: str | None = None  # why the least squares gave up early (None: they did not)
 
 
 def _ks(g: np.ndarray, rho: float):
@@ -335,7 +345,17 @@ class CongruenceProblem:
         )
 
     def _lsq_bevels(self, x) -> np.ndarray:
-        """Free slot bevels minimising ``sum (phi - b_a - b_b)^2`` over the active contacts."""
+        """Free slot bevels minimising ``sum (phi - b_a - b_b)^2`` over the active contacts,
+        nearest the bisectors (``phi / 2`` averaged over each slot's contacts).
+
+        The sums fix the bevels only up to ``+d`` on one set's slot and ``-d`` on
+        the next along chains of contacts; that null space is taken from the
+        bisectors, not from the bevels of the last state.  Anchored on the last
+        state, a search carried what each attempt left in it from merge to
+        merge: bevels drifted to 1.5 rad and more (c2-3072, k = 541), well
+        inside the facing model (linear in the bevels) but folding solids on
+        the next attempt, after which every merge failed its measure.
+        """
         if self.nbeta == 0:
             return np.zeros(0)
         phi = _fold(self, x, self.C)[0]
@@ -355,8 +375,12 @@ class CongruenceProblem:
             (np.ones(sum(len(r) for r in rows)), (np.concatenate(rows), np.concatenate(cols))),
             shape=(len(phi), self.nbeta),
         )
-        # start from the fixed values where they exist (damped towards them)
-        x0 = fixed.reshape(-1)[self.bevel_col >= 0][np.argsort(self.bevel_col[self.bevel_col >= 0])]
+        # the bisector of every free slot: the least-norm correction from it
+        half = np.r_[phi, phi] / 2
+        cols_all = self.bevel_col[np.r_[self.beta_a[self.C], self.beta_b[self.C]]]
+        free = cols_all >= 0
+        uses = np.bincount(cols_all[free], minlength=self.nbeta)
+        x0 = np.bincount(cols_all[free], half[free], self.nbeta) / np.maximum(uses, 1)
         sol = lsqr(A, rhs - A @ x0, damp=1e-6, atol=1e-14, btol=1e-14)[0]
         return x0 + sol
 
@@ -790,8 +814,14 @@ def optimize(
     z = p.initial_z() if z0 is None else np.asarray(z0, float).copy()
     p.lsq_weights = {}
     lm_iterations = 0
-    best_worst = max(p.worst(z).values())
+    w0 = p.worst(z)
+    best_worst = max(w0.values())
     stalled_rounds = 0
+    limits = dict(p.opt.give_up_limits) if p.opt.give_up_schedule else {}
+    # the least, over the points so far, of the largest worst / limit: how many
+    # times the least infeasible point missed a reported tolerance
+    least_excess = [_excess(w0, limits), w0]
+    gave_up = None
     # Rounds of least squares.  A round ends when the largest scaled violation
     # stops falling (least squares minimises the sum, not the max); then the
     # blocks still violated weigh three times more (reweighted least squares
@@ -799,8 +829,19 @@ def optimize(
     for _round in range(p.opt.lsq_rounds):
         history: list[float] = []
 
-        def stalled(it, zz, history=history):
-            history.append(max(p.worst(zz).values()))
+        def stalled(it, zz, history=history, done_before=lm_iterations):
+            nonlocal gave_up
+            w = p.worst(zz)
+            history.append(max(w.values()))
+            if limits:
+                e = _excess(w, limits)
+                if e < least_excess[0]:
+                    least_excess[:] = [e, w]
+                steps = done_before + it
+                for after, times in p.opt.give_up_schedule:
+                    if steps >= after and least_excess[0] > times:
+                        gave_up = _give_up_reason(steps, times, least_excess[1], limits)
+                        return True
             n = p.opt.stall_iterations
             return len(history) > n and history[-1] > 0.98 * min(history[:-n])
 
@@ -816,6 +857,8 @@ def optimize(
         )
         z = lm.z
         lm_iterations += lm.iterations
+        if gave_up is not None:
+            break
         worst = p.worst(z)
         w = max(worst.values())
         bad = [b for b in p.lsq_block_names() if worst.get(b, 0.0) > 1.0]
@@ -832,9 +875,13 @@ def optimize(
     z = lm.z
     feasible = p.feasible(z)
     evals = 0
-    status = f"least squares: {lm.stopped}"
+    status = f"least squares: {lm.stopped}" + (f" ({gave_up})" if gave_up else "")
     worst_now = max(p.worst(z).values())
-    if p.opt.algorithm != "none" and (p.opt.polish or (not feasible and worst_now < 5.0)):
+    if (
+        p.opt.algorithm != "none"
+        and gave_up is None
+        and (p.opt.polish or (not feasible and worst_now < 5.0))
+    ):
         z2, evals, st2 = _nlopt_phase(p, z, time.perf_counter() - t0, progress)
         f2 = p.feasible(z2)
         if f2 or not feasible:
@@ -853,6 +900,26 @@ def optimize(
         seconds=time.perf_counter() - t0,
         status=status,
         z=z,
+        gave_up=gave_up,
+    )
+
+
+def _excess(worst: dict[str, float], limits: dict[str, float]) -> float:
+    """The largest ``worst[b] / limits[b]`` over the limited blocks (0 with none)."""
+    return max((worst[b] / lim for b, lim in limits.items() if b in worst), default=0.0)
+
+
+def _give_up_reason(
+    steps: int, times: float, worst: dict[str, float], limits: dict[str, float]
+) -> str:
+    over = sorted(
+        (b for b, lim in limits.items() if worst.get(b, 0.0) > times * lim),
+        key=lambda b: -worst[b] / limits[b],
+    )
+    return (
+        f"gave up after {steps} steps: the least infeasible point missed "
+        + ", ".join(f"{b} {worst[b] / limits[b]:.3g} times" for b in over)
+        + f" (more than {times:g} times its tolerance)"
     )
 
 

@@ -195,6 +195,7 @@ def run_shell(
         max_evaluations=int(params.extra.get("polish_evaluations", 150)),
         lsq_rounds=1,
         lm_iterations=1,
+        give_up_schedule=(),
     )
     z0 = prob.initial_z()
     f0 = float(prob.objective(z0))

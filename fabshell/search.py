@@ -159,6 +159,26 @@ def internal_tolerances(params: RunParameters) -> InternalTolerances:
     )
 
 
+def give_up_limits(params: RunParameters, tol: InternalTolerances) -> tuple[tuple[str, float], ...]:
+    """Per tolerance block, the optimizer's worst scaled violation (relative to the
+    internal target ``tol``) at which a point just meets the *reported*
+    tolerance: ``reported / internal``.  Only tolerances that are reported
+    (the collapse guard is not one)."""
+    t = params.tolerances
+    pairs = [
+        ("congruence", t.congruence_mm, tol.feature_m, 1e-3),
+        ("planarity", t.planar_mm, tol.planar_m, 1e-3),
+        ("surface", t.surface_m, tol.surface_m, 1.0),
+        ("facing", t.facing_rad, tol.facing_rad, 1.0),
+        ("volume", t.volume_spread, tol.area_spread, 1.0),
+    ]
+    return tuple(
+        (name, reported * unit / internal)
+        for name, reported, internal, unit in pairs
+        if reported is not None and internal
+    )
+
+
 # The search whose attempts a worker process runs: set in the parent before the
 # pool forks, so every worker inherits the mesh, surface and caches without pickling.
 _WORKER_SEARCH = None
@@ -169,7 +189,7 @@ def _attempt_in_worker(st: SearchState, pairs, note: str):
     s = _WORKER_SEARCH
     s.progress = None  # only the parent reports progress
     s.records = []
-    new, _, _ = s.attempt(st, pairs, note)
+    new, _, _ = s.attempt(st, pairs, note, give_up=True)
     return new, s.records[-1]
 
 
@@ -203,6 +223,8 @@ class MergeSearch:
             w_similarity=params.w_similarity,
             w_approximation=params.w_approximation,
             w_facing=params.w_facing,
+            give_up_limits=give_up_limits(params, self.tol),
+            give_up_schedule=self.give_up_schedule,
         )
         self.ref_area = face_areas(mesh.face_points())
         self.candidates_per_set = candidates_per_set
@@ -306,7 +328,8 @@ class MergeSearch:
             self._param = SymmetricParam(
                 self.sym, optimization_free_mask(self.mesh), proper_only=not self.mirror
             )
-        # bevels of the old sets under the new labels (a merged set keeps its absorber's order)
+        # bevels of the old sets under the new labels (a merged set's entry is not
+        # used: its bevels are variables, started from the bisectors)
         fixed = np.zeros((a.k, 4))
         fixed[lab] = st.slot_bevels[st.orbit_label]
         kw = {"fixed_bevels": fixed}
@@ -442,25 +465,43 @@ class MergeSearch:
         return lab, perm
 
     # ----------------------------------------------------------- attempts
-    def attempt(self, st: SearchState, pairs, note: str, thorough: bool = False):
+    def attempt(
+        self, st: SearchState, pairs, note: str, thorough: bool = False, give_up: bool = False
+    ):
         """Merge ``pairs`` and optimize from ``st``; returns (new state or None, metrics, result).
 
         ``thorough``: a larger least-squares budget and no early give-up.
+        ``give_up``: stop the least squares early on a point far from every
+        tolerance (``give_up_schedule``); for single merges only: a failed batch
+        is split where its optimized point has violations (:meth:`implicated`),
+        which needs the point optimized to the end (on c2-3072, batches given up
+        after three steps had violations everywhere, and the split kept one merge
+        where the full optimization let it keep 42).
         """
         t = time.perf_counter()
         lab, perm = self.merged_state(st, pairs)
         a = self.assignment(lab, perm)
         merged = {int(lab[c[1]]) for c in pairs}
         prob = self._problem(a, st, lab, None if thorough else merged)
-        if thorough:
-            from dataclasses import replace
+        from dataclasses import replace
 
-            prob.opt = replace(self.opt, lm_iterations=40, lsq_rounds=10, stall_iterations=4)
+        if thorough:
+            prob.opt = replace(
+                self.opt,
+                lm_iterations=40,
+                lsq_rounds=10,
+                stall_iterations=4,
+                give_up_schedule=(),
+            )
+        elif not give_up:
+            prob.opt = replace(self.opt, give_up_schedule=())
         z0 = prob.initial_z()
         prefix = f"k search: k = {a.k} ({note.strip() or 'attempt'}): "
         res = optimize(
             prob, z0, None if self.progress is None else (lambda m: self.progress(prefix + m))
         )
+        if res.gave_up:
+            note += f" ({res.gave_up})"
         bevels = res.bevels
         try:
             metrics, bevels = self.measure_unfolded(prob, res.vertices, a, bevels)
@@ -838,6 +879,13 @@ class MergeSearch:
     max_tries = 3
     max_streak = 12
     verify_neighbors = 2
+    # An attempt is given up when, after 3 least-squares steps, every point so
+    # far missed some reported tolerance more than 4 times, or after 6 steps
+    # more than 2.5 times.  Measured on whole searches of c2-768, c1-768,
+    # c1-912 and c2-3072 (docs/optimizer.md): no attempt that was kept had been
+    # that far (the nearest within 1.3 times of the limit), and the schedule
+    # would have cut 33-52 % of the search time spent on attempts that failed.
+    give_up_schedule = ((3, 4.0), (6, 2.5))
 
     def _fail(self, st: SearchState, c) -> None:
         key = self._pair_key(st, c)
@@ -870,7 +918,7 @@ class MergeSearch:
         if len(groups) == 1 or self.workers <= 1:
             results = []
             for grp in groups:
-                new, _, _ = self.attempt(st, grp, note)
+                new, _, _ = self.attempt(st, grp, note, give_up=True)
                 results.append((new, None))
                 if new is not None:
                     break
@@ -912,7 +960,7 @@ class MergeSearch:
         if not groups or time.perf_counter() > self.deadline:
             return st, 0, 0
         flat = [g for grp in groups for g in grp]
-        new, _, info = self.attempt(st, flat, note)
+        new, _, info = self.attempt(st, flat, note, give_up=len(groups) == 1)
         if new is not None:
             self.version += 1
             call(self.progress, f"k search: k = {new.k} feasible")

@@ -154,6 +154,42 @@ def test_minimax_bevels_stay_near_the_bisectors():
         assert not folded_solids(ms.elements.vertices).any(), name
 
 
+def test_start_bevels_are_the_least_squares_fit_nearest_the_bisectors():
+    """The starting bevels of a problem fit the fold angles in least squares (the same
+    residual as a dense minimum-norm solve) and take the null space of the sums from
+    the bisectors, whatever bevels the last state carried: a state whose bevels had
+    drifted to +-1.2 rad starts the next problem within the fold angles."""
+    from fabshell.optimize import _fold
+
+    p0 = problem("c1-384", 100)
+    rng = np.random.default_rng(3)
+    drifted = rng.choice([-1.2, 1.2], size=(p0.k, 4))
+    m, sym, ds = shell("c1-384")
+    p = CongruenceProblem(
+        m,
+        ds,
+        sym,
+        p0.assignment,
+        TOL,
+        BevelMode.MOLD,
+        OptimizeOptions(),
+        face_areas(m.face_points()),
+        fixed_bevels=drifted,
+    )
+    beta = p.slot_bevels(p.initial_z()).reshape(-1)
+    phi = _fold(p, p.x0, p.C)[0]
+    ours = phi - beta[p.beta_a[p.C]] - beta[p.beta_b[p.C]]
+    # independent: the dense least-squares fit of the sums
+    A = np.zeros((len(phi), 4 * p.k))
+    np.add.at(A, (np.arange(len(phi)), p.beta_a[p.C]), 1.0)
+    np.add.at(A, (np.arange(len(phi)), p.beta_b[p.C]), 1.0)
+    best, *_ = np.linalg.lstsq(A, phi, rcond=None)
+    assert np.linalg.norm(ours) <= np.linalg.norm(phi - A @ best) * (1 + 1e-6) + 1e-12
+    # nearest the bisectors: nothing of the drifted start is left
+    assert np.abs(beta).max() <= np.abs(phi).max() + 1e-9
+    assert np.abs(beta - drifted.reshape(-1)).min() > 0.5
+
+
 def test_fold_guard_keeps_the_orbit_start_valid():
     """c1-512 has a planarized face with a 0.13 m edge between inward-leaning sides:
     its bisector bevels fold the top face (OCCT rejects the solid).  The search's

@@ -133,3 +133,51 @@ def test_bevels_that_miss_only_facing_are_replaced_by_the_minimax_bevels():
     assert b_lp.shape == new.slot_bevels.shape
     # a result failing something bevels cannot change is not offered to the LP
     assert not s._bevels_may_rescue(m_bad, dict(res.worst) | {"area": 1.5})
+
+
+def test_an_attempt_far_from_every_tolerance_is_given_up_after_three_steps():
+    """Merging every candidate pair of c2-48 at once (12 sets to 6) stays far outside
+    the tolerances: asked to give up (as single merges are), the attempt gives up
+    after three least-squares steps and says why; the same attempt optimized to
+    the end (as batches are) still fails its measure, so giving up lost nothing.
+    A merge that works is not given up."""
+    from dataclasses import replace
+
+    from fabshell.search import give_up_limits
+
+    s = _search(1)
+    s.deadline = float("inf")
+    t = s.params.tolerances
+    # each limit: the optimizer's scaled violation at the reported tolerance
+    internal = {
+        "congruence": (s.tol.feature_m, t.congruence_mm * 1e-3),
+        "planarity": (s.tol.planar_m, t.planar_mm * 1e-3),
+        "surface": (s.tol.surface_m, t.surface_m),
+        "facing": (s.tol.facing_rad, t.facing_rad),
+        "volume": (s.tol.area_spread, t.volume_spread),
+    }
+    limits = dict(give_up_limits(s.params, s.tol))
+    assert limits.keys() == internal.keys()
+    for name, (target, reported) in internal.items():
+        assert np.isclose(limits[name] * target, reported)
+    assert s.opt.give_up_schedule[0] == (3, 4.0)
+    st = s.initial_state()
+    groups = s._disjoint_groups(st, s.candidates(st, {}), 6)
+    everything = sum(groups, [])
+    # a batch is optimized to the end (its split needs the final violations)
+    _, _, (_, res_batch, _) = s.attempt(st, everything, "test")
+    assert res_batch.gave_up is None and res_batch.lm_iterations > 3
+    new, m, (_, res, _) = s.attempt(st, everything, "test", give_up=True)
+    assert new is None and res.gave_up and res.lm_iterations == 3
+    assert "gave up after 3 steps" in s.records[-1].note
+    # the point it stopped at is that far from a tolerance: some block beyond 4 times
+    assert any(res.worst[b] > 4.0 * lim for b, lim in limits.items())
+    # and the independent measure agrees: some reported tolerance missed
+    assert m is None or not m.feasible
+    s.opt = replace(s.opt, give_up_schedule=())
+    new_full, m_full, (_, res_full, _) = s.attempt(st, everything, "test", give_up=True)
+    assert res_full.gave_up is None and res_full.lm_iterations > 3
+    assert new_full is None and (m_full is None or not m_full.feasible)
+    s.opt = replace(s.opt, give_up_schedule=((3, 4.0), (6, 2.5)))
+    new_one, _, (_, res_one, _) = s.attempt(st, groups[0], "test", give_up=True)
+    assert new_one is not None and res_one.gave_up is None
