@@ -30,7 +30,7 @@ because step 1 is feasible by construction.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -483,8 +483,6 @@ class MergeSearch:
         a = self.assignment(lab, perm)
         merged = {int(lab[c[1]]) for c in pairs}
         prob = self._problem(a, st, lab, None if thorough else merged)
-        from dataclasses import replace
-
         if thorough:
             prob.opt = replace(
                 self.opt,
@@ -879,12 +877,12 @@ class MergeSearch:
     max_tries = 3
     max_streak = 12
     verify_neighbors = 2
-    # An attempt is given up when, after 3 least-squares steps, every point so
-    # far missed some reported tolerance more than 4 times, or after 6 steps
-    # more than 2.5 times.  Measured on whole searches of c2-768, c1-768,
-    # c1-912 and c2-3072 (docs/optimizer.md): no attempt that was kept had been
-    # that far (the nearest within 1.3 times of the limit), and the schedule
-    # would have cut 33-52 % of the search time spent on attempts that failed.
+    # A single merge's attempt is given up when, after 3 least-squares steps,
+    # every point so far missed some reported tolerance more than 4 times, or
+    # after 6 steps more than 2.5 times.  Measured on whole searches of c2-768,
+    # c1-768, c1-912 and c2-3072 (docs/optimizer.md): no attempt that was kept
+    # had been that far (the nearest within 1.29 times of the limit), and the
+    # schedule would have cut 33-52 % of the time spent in attempts.
     give_up_schedule = ((3, 4.0), (6, 2.5))
 
     def _fail(self, st: SearchState, c) -> None:
