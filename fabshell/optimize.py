@@ -363,24 +363,18 @@ class CongruenceProblem:
             return np.zeros(self.nbeta)
         from scipy.sparse.linalg import lsqr
 
-        fixed = self.fixed_bevels.reshape(-1)
-        rows, cols, rhs = [], [], phi.copy()
-        for b in (self.beta_a[self.C], self.beta_b[self.C]):
-            col = self.bevel_col[b]
-            free = col >= 0
-            rows.append(np.flatnonzero(free))
-            cols.append(col[free])
-            rhs = rhs - np.where(free, 0.0, fixed[b])
+        slots = np.r_[self.beta_a[self.C], self.beta_b[self.C]]  # both sides of every contact
+        rows = np.tile(np.arange(len(phi)), 2)
+        col = self.bevel_col[slots]
+        free = col >= 0
+        # fixed slots go to the right-hand side
+        rhs = phi - np.bincount(rows[~free], self.fixed_bevels.reshape(-1)[slots[~free]], len(phi))
         A = sp.csr_matrix(
-            (np.ones(sum(len(r) for r in rows)), (np.concatenate(rows), np.concatenate(cols))),
-            shape=(len(phi), self.nbeta),
+            (np.ones(int(free.sum())), (rows[free], col[free])), shape=(len(phi), self.nbeta)
         )
         # the bisector of every free slot: the least-norm correction from it
-        half = np.r_[phi, phi] / 2
-        cols_all = self.bevel_col[np.r_[self.beta_a[self.C], self.beta_b[self.C]]]
-        free = cols_all >= 0
-        uses = np.bincount(cols_all[free], minlength=self.nbeta)
-        x0 = np.bincount(cols_all[free], half[free], self.nbeta) / np.maximum(uses, 1)
+        uses = np.bincount(col[free], minlength=self.nbeta)
+        x0 = np.bincount(col[free], np.r_[phi, phi][free] / 2, self.nbeta) / np.maximum(uses, 1)
         sol = lsqr(A, rhs - A @ x0, damp=1e-6, atol=1e-14, btol=1e-14)[0]
         return x0 + sol
 
@@ -820,7 +814,7 @@ def optimize(
     limits = dict(p.opt.give_up_limits) if p.opt.give_up_schedule else {}
     # the least, over the points so far, of the largest worst / limit: how many
     # times the least infeasible point missed a reported tolerance
-    least_excess = [_excess(w0, limits), w0]
+    least_excess, least_worst = _excess(w0, limits), w0
     gave_up = None
     # Rounds of least squares.  A round ends when the largest scaled violation
     # stops falling (least squares minimises the sum, not the max); then the
@@ -830,17 +824,17 @@ def optimize(
         history: list[float] = []
 
         def stalled(it, zz, history=history, done_before=lm_iterations):
-            nonlocal gave_up
+            nonlocal gave_up, least_excess, least_worst
             w = p.worst(zz)
             history.append(max(w.values()))
             if limits:
                 e = _excess(w, limits)
-                if e < least_excess[0]:
-                    least_excess[:] = [e, w]
+                if e < least_excess:
+                    least_excess, least_worst = e, w
                 steps = done_before + it
                 for after, times in p.opt.give_up_schedule:
-                    if steps >= after and least_excess[0] > times:
-                        gave_up = _give_up_reason(steps, times, least_excess[1], limits)
+                    if steps >= after and least_excess > times:
+                        gave_up = _give_up_reason(steps, times, least_worst, limits)
                         return True
             n = p.opt.stall_iterations
             return len(history) > n and history[-1] > 0.98 * min(history[:-n])

@@ -32,7 +32,9 @@ def shell(name):
     return m, sym, build_design_surface(m)
 
 
-def problem(name, k, mode="mold", mirror=False):
+def problem(name, k, mode="mold", mirror=False, **kw):
+    """The problem of case ``name`` clustered into ``k`` sets; ``kw`` go to
+    :class:`CongruenceProblem` (a local problem, fixed bevels)."""
     m, sym, ds = shell(name)
     cl = cluster(m.face_points()[sym.orbit_rep], k, weights=sym.orbit_sizes)
     o = sym.face_orbit
@@ -47,6 +49,7 @@ def problem(name, k, mode="mold", mirror=False):
         OptimizeOptions(),
         face_areas(m.face_points()),
         mirror_symmetric=mirror,
+        **kw,
     )
 
 
@@ -92,18 +95,7 @@ def test_local_problem_gradients(rng):
     act[m.faces[p0.labels == 0].ravel()] = True
     free = np.zeros(p0.k, bool)
     free[0] = True
-    p = CongruenceProblem(
-        m,
-        ds,
-        sym,
-        p0.assignment,
-        TOL,
-        BevelMode.MOLD,
-        OptimizeOptions(),
-        p0.ref_area,
-        active_vertices=act,
-        free_sets=free,
-    )
+    p = problem("c2-48", 9, active_vertices=act, free_sets=free)
     assert p.ny < p0.ny and p.nL == 6
     z = p.initial_z() + rng.normal(scale=0.01, size=p.nz)
     D = directions(rng, p.nz)
@@ -164,18 +156,7 @@ def test_start_bevels_are_the_least_squares_fit_nearest_the_bisectors():
     p0 = problem("c1-384", 100)
     rng = np.random.default_rng(3)
     drifted = rng.choice([-1.2, 1.2], size=(p0.k, 4))
-    m, sym, ds = shell("c1-384")
-    p = CongruenceProblem(
-        m,
-        ds,
-        sym,
-        p0.assignment,
-        TOL,
-        BevelMode.MOLD,
-        OptimizeOptions(),
-        face_areas(m.face_points()),
-        fixed_bevels=drifted,
-    )
+    p = problem("c1-384", 100, fixed_bevels=drifted)
     beta = p.slot_bevels(p.initial_z()).reshape(-1)
     phi = _fold(p, p.x0, p.C)[0]
     ours = phi - beta[p.beta_a[p.C]] - beta[p.beta_b[p.C]]
