@@ -1,8 +1,9 @@
 """A sparse Levenberg-Marquardt solver for ``min |r(z)|^2`` (feasibility phase).
 
 Each step solves ``(J^T J + mu D) dz = -J^T r`` (``D`` the diagonal of
-``J^T J``, Marquardt's scaling) with a sparse factorisation; ``mu`` shrinks
-after a successful step and grows after a rejected one.  On a problem whose
+``J^T J``, Marquardt's scaling) with a sparse LDL^T factorisation, refactorised
+on one pattern from step to step; ``mu`` shrinks after a successful step and
+grows after a rejected one.  On a problem whose
 residuals can all reach zero it converges quadratically, which is what the
 congruence equations of a merge are when the merge is possible.
 """
@@ -15,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from .sparse import SPDFactor
+from .sparse import PatternLDL
 
 
 @dataclass(frozen=True)
@@ -38,6 +39,7 @@ def levenberg_marquardt(
     max_seconds: float = 60.0,
     mu0: float = 1e-3,
     progress=None,
+    ldl: PatternLDL | None = None,
 ) -> LMResult:
     """Minimise ``0.5 |fun(z)|^2``.
 
@@ -45,7 +47,9 @@ def levenberg_marquardt(
     early (e.g. once every tolerance holds), ``give_up(iteration, z)`` too
     (e.g. when the point is still far from feasible after a few steps).  Stops on ``done``, on a
     relative cost decrease below 1e-6 over three accepted steps, or on the
-    limits.
+    limits.  ``ldl``: the :class:`~fabshell.sparse.PatternLDL` to refactorise (one
+    problem's calls share it: their matrices keep nearly one pattern); by
+    default a new one.
     """
     t0 = time.perf_counter()
     z = np.asarray(z0, float).copy()
@@ -55,6 +59,7 @@ def levenberg_marquardt(
     evals = 1
     stall = 0
     it = 0
+    ldl = PatternLDL() if ldl is None else ldl
     stopped = "max iterations"
     for it in range(1, max_iterations + 1):
         if done is not None and done(z, r):
@@ -74,7 +79,7 @@ def levenberg_marquardt(
         for _ in range(12):
             A.data[diag] = h + mu * d + 1e-12 * d.max()
             try:
-                step = -SPDFactor(A, None).solve(g)
+                step = -ldl.factor(A).solve(g)
             except RuntimeError:
                 mu *= 10
                 continue

@@ -60,7 +60,7 @@ from .geometry import diagonal_distance_grad
 from .lsq import levenberg_marquardt
 from .mesh import QuadMesh, VertexTag
 from .metrics import contacts
-from .sparse import FixedPattern
+from .sparse import FixedPattern, PatternLDL
 from .surface import DesignSurface
 from .symmetry import SymmetricParam, Symmetry, param_matrix
 
@@ -361,8 +361,6 @@ class CongruenceProblem:
         phi = _fold(self, x, self.C)[0]
         if not len(phi):
             return np.zeros(self.nbeta)
-        from scipy.sparse.linalg import lsqr
-
         slots = np.r_[self.beta_a[self.C], self.beta_b[self.C]]  # both sides of every contact
         rows = np.tile(np.arange(len(phi)), 2)
         col = self.bevel_col[slots]
@@ -375,8 +373,11 @@ class CongruenceProblem:
         # the bisector of every free slot: the least-norm correction from it
         uses = np.bincount(col[free], minlength=self.nbeta)
         x0 = np.bincount(col[free], np.r_[phi, phi][free] / 2, self.nbeta) / np.maximum(uses, 1)
-        sol = lsqr(A, rhs - A @ x0, damp=1e-6, atol=1e-14, btol=1e-14)[0]
-        return x0 + sol
+        # the correction of least norm: normal equations with a tiny ridge (their
+        # null space gets no component from A^T r); a direct solve, 10x faster
+        # than LSQR here (c2-768: 1.3 ms against 13 ms) and within 1e-6 rad of it
+        M = (A.T @ A + 1e-10 * sp.identity(self.nbeta)).tocsc()
+        return x0 + PatternLDL().factor(M).solve(A.T @ (rhs - A @ x0))
 
     # -------------------------------------------------------------- terms
     def _set_means(self, values: np.ndarray, fixed: np.ndarray) -> np.ndarray:
@@ -816,6 +817,9 @@ def optimize(
     # times the least infeasible point missed a reported tolerance
     least_excess, least_worst = _excess(w0, limits), w0
     gave_up = None
+    # one factorisation object for every round: the pattern of J^T J changes
+    # only where hinges switch on, so most steps are numeric refactorisations
+    ldl = PatternLDL()
     # Rounds of least squares.  A round ends when the largest scaled violation
     # stops falling (least squares minimises the sum, not the max); then the
     # blocks still violated weigh three times more (reweighted least squares
@@ -844,6 +848,7 @@ def optimize(
             p.jacobian,
             z,
             done=lambda zz, rr: p.feasible(zz),
+            ldl=ldl,
             give_up=stalled,
             max_iterations=p.opt.lm_iterations,
             max_seconds=max(p.opt.max_seconds - (time.perf_counter() - t0), 1.0),

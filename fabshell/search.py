@@ -878,12 +878,14 @@ class MergeSearch:
     max_streak = 12
     verify_neighbors = 2
     # A single merge's attempt is given up when, after 3 least-squares steps,
-    # every point so far missed some reported tolerance more than 4 times, or
-    # after 6 steps more than 2.5 times.  Measured on whole searches of c2-768,
-    # c1-768, c1-912 and c2-3072 (docs/optimizer.md): no attempt that was kept
-    # had been that far (the nearest within 1.29 times of the limit), and the
-    # schedule would have cut 33-52 % of the time spent in attempts.
-    give_up_schedule = ((3, 4.0), (6, 2.5))
+    # every point so far missed some reported tolerance more than 4 times, after
+    # 6 steps more than 2, after 9 more than 1.6.  The first stage was read off
+    # whole searches of c2-768, c1-768, c1-912 and c2-3072 (sixth round), the
+    # later two off the trajectories of 594 single-merge attempts of the same
+    # cases (seventh round, docs/optimizer.md): none of the 49 kept attempts had
+    # been that far (the nearest 1.25 times inside a limit), and the two later
+    # stages cut 6-14 % of the time of the single-merge attempts.
+    give_up_schedule = ((3, 4.0), (6, 2.0), (9, 1.6))
 
     def _fail(self, st: SearchState, c) -> None:
         key = self._pair_key(st, c)

@@ -91,6 +91,91 @@ class SPDFactor:
         return y
 
 
+class PatternLDL:
+    """LDL^T factorisations (QDLDL, AMD order) of a sequence of SPD matrices
+    whose sparsity patterns are nearly the same.
+
+    The upper triangle is kept on the union of the patterns seen so far: a
+    matrix inside it costs a numeric refactorisation only (its missing
+    entries are explicit zeros); one with new entries widens the union and
+    redoes the ordering and the symbolic factorisation.  Used by the
+    Levenberg-Marquardt steps of one problem, whose damped normal matrices
+    ``J^T J + mu D`` keep the pattern of their Jacobian up to the entries of
+    hinges that switch on (SciPy's products drop exact zeros).  The union
+    stays far sparser than every entry the Jacobian can have (c2-3072: 89k
+    nonzeros against 240k).  Measured per factorisation of an attempt's
+    matrix: c2-768 (1,382 unknowns) SuperLU with COLAMD 3.8 ms, QDLDL 2.9 ms
+    new and 1.1 ms refactorised; c2-3072 (5,810 unknowns) 30 ms, 15 ms and
+    7.4 ms.
+    """
+
+    def __init__(self):
+        self._solver = None
+        self._n = -1
+        self._keys = np.zeros(0, np.int64)  # sorted col * n + row of the upper triangle
+        self._rows = self._indptr = None
+        self._up = self._pos = self._last_indices = self._last_indptr = None
+        self.factorizations = 0
+        self.symbolic = 0
+
+    def factor(self, A: sp.spmatrix) -> PatternLDL:
+        """Factorise the symmetric ``A (n, n)`` (only its upper triangle is read).
+
+        A CSC matrix with sorted indices whose index arrays are the very
+        arrays of the last call (the Levenberg-Marquardt loop rewrites only
+        the diagonal of one matrix for each damping) skips the pattern work."""
+        import qdldl
+
+        if not (
+            getattr(A, "format", None) == "csc"
+            and A.has_sorted_indices
+            and A.indices is self._last_indices
+            and A.indptr is self._last_indptr
+        ):
+            A = sp.csc_matrix(A)
+            A.sort_indices()
+            self._map(A)
+        n, up, pos = self._n, self._up, self._pos
+        data = np.zeros(len(self._keys))
+        data[pos] = A.data[up]
+        upper = sp.csc_matrix((data, self._rows, self._indptr), shape=(n, n))
+        if self._solver is None:
+            self._solver = qdldl.Solver(upper, upper=True)
+            self.symbolic += 1
+        else:
+            self._solver.update(upper, upper=True)
+        self.factorizations += 1
+        return self
+
+    def _map(self, A: sp.csc_matrix) -> None:
+        """Where ``A``'s upper-triangle entries go in the pattern (widened if needed)."""
+        n = A.shape[0]
+        cols = np.repeat(np.arange(n, dtype=np.int64), np.diff(A.indptr))
+        up = A.indices <= cols
+        keys = cols[up] * n + A.indices[up]  # sorted: column-major, rows sorted
+        if n == self._n:
+            pos = np.minimum(np.searchsorted(self._keys, keys), len(self._keys) - 1)
+            new = self._keys[pos] != keys
+        else:
+            self._keys, new = np.zeros(0, np.int64), np.ones(len(keys), bool)
+        if new.any():  # new entries: widen the pattern, a new symbolic factorisation
+            add = keys[new]
+            union = np.insert(self._keys, np.searchsorted(self._keys, add), add)
+            self._n, self._keys, self._solver = n, union, None
+            self._rows = (union % n).astype(np.int32)
+            self._indptr = np.r_[0, np.cumsum(np.bincount(union // n, minlength=n))].astype(
+                np.int32
+            )
+            pos = np.searchsorted(union, keys)
+        self._up, self._pos = up, pos
+        self._last_indices, self._last_indptr = A.indices, A.indptr
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        if self._solver is None:
+            raise RuntimeError("PatternLDL.solve before factor")
+        return self._solver.solve(np.asarray(b, float))
+
+
 class ChordSolver:
     """One factorisation, reused for several right-hand sides and iterations.
 

@@ -122,24 +122,23 @@ class HeightSurface:
         x0, x1, y0, y1 = self.domain
         src = P[:, :2] if start is None else start
         uv = np.column_stack([np.clip(src[:, 0], x0, x1), np.clip(src[:, 1], y0, y1)])
-        h = None
+        lo, hi = np.array([x0, y0]), np.array([x1, y1])
+        step_tol = 1e-9 * (x1 - x0)
+        act = np.arange(len(uv))  # points still moving: only those are iterated
         for _ in range(iterations):
-            h, hx, hy = self.height_and_gradient(uv)
-            r0, r1, r2 = uv[:, 0] - P[:, 0], uv[:, 1] - P[:, 1], h - P[:, 2]
+            if not len(act):
+                break
+            q, Pa = uv[act], P[act]
+            ha, hx, hy = self.height_and_gradient(q)
+            r0, r1, r2 = q[:, 0] - Pa[:, 0], q[:, 1] - Pa[:, 1], ha - Pa[:, 2]
             # J = [[1, 0], [0, 1], [hx, hy]];  (J^T J) d = -J^T r
             a, b, c = 1 + hx * hx, hx * hy, 1 + hy * hy
             g0, g1 = r0 + hx * r2, r1 + hy * r2
             det = a * c - b * b
-            d0 = -(c * g0 - b * g1) / det
-            d1 = -(a * g1 - b * g0) / det
-            uv = np.column_stack([np.clip(uv[:, 0] + d0, x0, x1), np.clip(uv[:, 1] + d1, y0, y1)])
-            h = None
-            if max(np.max(np.abs(d0), initial=0.0), np.max(np.abs(d1), initial=0.0)) < 1e-9 * (
-                x1 - x0
-            ):
-                break
-        if h is None:
-            h = self.height_and_gradient(uv)[0]
+            d = np.column_stack([-(c * g0 - b * g1) / det, -(a * g1 - b * g0) / det])
+            uv[act] = np.clip(q + d, lo, hi)
+            act = act[np.abs(d).max(axis=1) >= step_tol]
+        h = self.height_and_gradient(uv)[0]
         return np.column_stack([uv, h]), uv
 
 

@@ -228,3 +228,44 @@ def test_fixed_pattern_matches_direct_assembly(rng):
         J = pat.matrix(vx, vz)
         assert J.has_canonical_format
         assert np.allclose(J.toarray(), ref.toarray(), atol=1e-14)
+
+
+def test_pattern_ldl_solves_like_a_dense_solve_and_refactorises_on_one_pattern(rng):
+    """The Levenberg-Marquardt factorisation: exact solves of the damped normal
+    matrices of a real problem, one symbolic factorisation while the pattern
+    stays inside the union seen, a wider one when new entries appear."""
+    import scipy.sparse as sp
+
+    from fabshell.sparse import PatternLDL
+
+    p = problem("c2-48", 9)
+    z = p.initial_z()
+    ldl = PatternLDL()
+    mats = []
+    for scale in (0.0, 0.02, 0.05):
+        J = p.jacobian(z + rng.normal(scale=scale, size=p.nz)).tocsr()
+        H = (J.T @ J).tocsc()
+        mats.append((H + sp.diags(1e-3 * H.diagonal() + 1e-9)).tocsc())
+    A0 = mats[0]
+    for A in [A0, 2.0 * A0, *mats[1:]]:
+        b = rng.normal(size=A.shape[0])
+        x = ldl.factor(A).solve(b)
+        assert np.allclose(x, np.linalg.solve(A.toarray(), b), rtol=1e-8, atol=1e-12)
+    assert ldl.factorizations == 4
+    # the same pattern with other values is a numeric refactorisation only
+    assert 1 <= ldl.symbolic <= 3
+    n_sym = ldl.symbolic
+    sub = A0.copy()
+    sub.data[np.abs(sub.data) < np.median(np.abs(sub.data))] = 0.0  # fewer entries: inside
+    sub = sub + sp.diags(np.abs(A0).sum(axis=1).A1)  # kept SPD by diagonal dominance
+    sub.eliminate_zeros()
+    b = rng.normal(size=sub.shape[0])
+    assert np.allclose(ldl.factor(sub).solve(b), np.linalg.solve(sub.toarray(), b), rtol=1e-8)
+    assert ldl.symbolic == n_sym
+    # an entry outside the union widens it
+    n = A0.shape[0]
+    far = sp.csc_matrix(([0.1, 0.1], ([0, n - 1], [n - 1, 0])), shape=(n, n))
+    assert sub[0, n - 1] == 0.0  # the first and last unknowns are not coupled
+    wide = (sub + far).tocsc()
+    assert np.allclose(ldl.factor(wide).solve(b), np.linalg.solve(wide.toarray(), b), rtol=1e-8)
+    assert ldl.symbolic == n_sym + 1

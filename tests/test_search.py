@@ -178,6 +178,6 @@ def test_an_attempt_far_from_every_tolerance_is_given_up_after_three_steps():
     new_full, m_full, (_, res_full, _) = s.attempt(st, everything, "test", give_up=True)
     assert res_full.gave_up is None and res_full.lm_iterations > 3
     assert new_full is None and (m_full is None or not m_full.feasible)
-    s.opt = replace(s.opt, give_up_schedule=((3, 4.0), (6, 2.5)))
+    s.opt = replace(s.opt, give_up_schedule=type(s).give_up_schedule)  # the search's own
     new_one, _, (_, res_one, _) = s.attempt(st, groups[0], "test", give_up=True)
     assert new_one is not None and res_one.gave_up is None
