@@ -815,7 +815,7 @@ def optimize(
     limits = dict(p.opt.give_up_limits) if p.opt.give_up_schedule else {}
     # the least, over the points so far, of the largest worst / limit: how many
     # times the least infeasible point missed a reported tolerance
-    least_excess, least_worst = _excess(w0, limits), w0
+    least_excess, least_worst = excess(w0, limits), w0
     gave_up = None
     # one factorisation object for every round: the pattern of J^T J changes
     # only where hinges switch on, so most steps are numeric refactorisations
@@ -832,7 +832,7 @@ def optimize(
             w = p.worst(zz)
             history.append(max(w.values()))
             if limits:
-                e = _excess(w, limits)
+                e = excess(w, limits)
                 if e < least_excess:
                     least_excess, least_worst = e, w
                 steps = done_before + it
@@ -903,7 +903,7 @@ def optimize(
     )
 
 
-def _excess(worst: dict[str, float], limits: dict[str, float]) -> float:
+def excess(worst: dict[str, float], limits: dict[str, float]) -> float:
     """The largest ``worst[b] / limits[b]`` over the limited blocks (0 with none)."""
     return max((worst[b] / lim for b, lim in limits.items() if b in worst), default=0.0)
 

@@ -46,6 +46,7 @@ from .optimize import (
     CongruenceProblem,
     InternalTolerances,
     OptimizeOptions,
+    excess,
     minimax_bevels,
     optimize,
 )
@@ -805,6 +806,9 @@ class MergeSearch:
         # ``max_tries`` times
         self.failed: dict = {}
         self.tries: dict = {}
+        # pair key -> how far the last attempt of that single merge missed (the
+        # largest optimizer violation in units of the reported tolerances; 0 kept)
+        self.missed_by: dict = {}
         self.version = 0
         batch = max(2, st.k // 8)
         rounds = 0
@@ -822,11 +826,14 @@ class MergeSearch:
             if verifying:
                 # every set with its nearest sets, alone, on this geometry: the
                 # test that establishes k_min (a success resumes the batches)
-                todo = [
-                    c
-                    for c in self.candidates(st, {}, self.reach)
-                    if self.failed.get(self._pair_key(st, c), -1) != self.version
-                ]
+                todo = self._final_pass_order(
+                    st,
+                    [
+                        c
+                        for c in self.candidates(st, {}, self.reach)
+                        if self.failed.get(self._pair_key(st, c), -1) != self.version
+                    ],
+                )
                 if not todo:
                     if self.reach >= st.k - 1:
                         break
@@ -887,6 +894,20 @@ class MergeSearch:
     # stages cut 6-14 % of the time of the single-merge attempts.
     give_up_schedule = ((3, 4.0), (6, 2.0), (9, 1.6))
 
+    def _final_pass_order(self, st: SearchState, cands: list) -> list:
+        """The final pass's order of its candidate merges: those never tried alone
+        first, in their order of shape, then the others by how far their last
+        attempt missed, nearest first (a stable sort; ``missed_by``).
+
+        Only the order: the pass still tries every candidate before it widens.
+        Measured on c2-768 (one process, 150 s): of four final-pass sweeps that
+        ended in a success, three succeeded with a merge never tried alone,
+        after 23, 48 and 70 failures in order of shape (6, 40 and 67 of them
+        already tried), and one with a merge that had missed by 1.2 times on an
+        earlier geometry, after 42 failures: third by this order.
+        """
+        return sorted(cands, key=lambda c: self.missed_by.get(self._pair_key(st, c), -1.0))
+
     def _fail(self, st: SearchState, c) -> None:
         key = self._pair_key(st, c)
         self.failed[key] = self.version
@@ -919,15 +940,24 @@ class MergeSearch:
             results = []
             for grp in groups:
                 new, _, _ = self.attempt(st, grp, note, give_up=True)
-                results.append((new, None))
+                results.append((new, None, self.records[-1]))
                 if new is not None:
                     break
         else:
-            results = self._parallel(st, groups, note)
+            results = [(new, rec, rec) for new, rec in self._parallel(st, groups, note)]
         winner = None
-        for grp, (new, rec) in zip(groups, results, strict=False):  # sequential: up to a success
+        limits = dict(self.opt.give_up_limits)
+        # sequential: up to a success
+        for grp, (new, rec, seen) in zip(groups, results, strict=False):
             if rec is not None:
                 self.records.append(rec)
+            self.missed_by[self._pair_key(st, grp[0])] = (
+                0.0
+                if new is not None
+                else excess(seen.optimizer_worst, limits)
+                if seen.optimizer_worst
+                else float("inf")  # degenerate elements: last
+            )
             if new is None:
                 self._fail(st, grp[0])
             elif winner is None:

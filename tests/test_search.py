@@ -181,3 +181,38 @@ def test_an_attempt_far_from_every_tolerance_is_given_up_after_three_steps():
     s.opt = replace(s.opt, give_up_schedule=type(s).give_up_schedule)  # the search's own
     new_one, _, (_, res_one, _) = s.attempt(st, groups[0], "test", give_up=True)
     assert new_one is not None and res_one.gave_up is None
+
+
+def test_final_pass_tries_untried_merges_first_then_the_nearest_misses():
+    """The final pass's order: merges never tried alone keep their order of shape at
+    the front, then the tried ones by how far their last attempt missed (recorded
+    by the attempts themselves, in units of the reported tolerances)."""
+    s = _search(1)
+    s.deadline = float("inf")
+    s.failed, s.tries, s.missed_by, s.version = {}, {}, {}, 0
+    st = s.initial_state()
+    cands = s.candidates(st, {}, 2)
+    assert len(cands) >= 5
+    # real attempts record how far they missed: the merge least alike in shape
+    # (it fails) and the nearest (it works), alone one after the other
+    far = s.candidates(st, {}, st.k - 1)[-1]
+    groups = [s._with_mirror(st, far), s._with_mirror(st, cands[0])]
+    n0 = len(s.records)
+    assert s._attempt_each(st, groups, "test") is not None
+    recs = s.records[n0:]
+    assert [r.feasible for r in recs] == [False, True]
+    far_miss = s.missed_by[s._pair_key(st, far)]
+    assert far_miss > 1.0  # beyond some reported tolerance
+    limits = dict(s.opt.give_up_limits)
+    assert np.isclose(far_miss, max(recs[0].optimizer_worst[b] / v for b, v in limits.items()))
+    assert s.missed_by[s._pair_key(st, cands[0])] == 0.0
+    # the order, from chosen misses
+    s.missed_by = {
+        s._pair_key(st, cands[0]): 3.0,
+        s._pair_key(st, cands[1]): 1.2,
+        s._pair_key(st, cands[2]): float("inf"),
+    }
+    order = s._final_pass_order(st, cands)
+    untried = [c for c in cands[3:] if s._pair_key(st, c) not in s.missed_by]
+    assert order[: len(untried)] == untried
+    assert order[len(untried) :] == [cands[1], cands[0], cands[2]]
