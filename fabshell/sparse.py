@@ -5,7 +5,9 @@ matrices; a geometric nested-dissection ordering (recursive coordinate
 bisection of the mesh vertices, separators last) halves the work.  When a
 matrix changes a little from one solve to the next (Newton iterations),
 :class:`ChordSolver` keeps the old factorisation until the caller asks for
-a new one.
+a new one.  The optimizer's Levenberg-Marquardt steps, many small matrices
+of nearly one pattern, use :class:`PatternLDL` (QDLDL, refactorised on that
+pattern) instead.
 """
 
 from __future__ import annotations
