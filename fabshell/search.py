@@ -904,7 +904,8 @@ class MergeSearch:
         ended in a success, three succeeded with a merge never tried alone,
         after 23, 48 and 70 failures in order of shape (6, 40 and 67 of them
         already tried), and one with a merge that had missed by 1.2 times on an
-        earlier geometry, after 42 failures: third by this order.
+        earlier geometry, after 42 failures: third by this order.  On whole
+        120 s searches no clear effect either way (docs/decisions.md).
         """
         return sorted(cands, key=lambda c: self.missed_by.get(self._pair_key(st, c), -1.0))
 
