@@ -60,7 +60,7 @@ from .geometry import diagonal_distance_grad
 from .lsq import levenberg_marquardt
 from .mesh import QuadMesh, VertexTag
 from .metrics import contacts
-from .sparse import FixedPattern, PatternLDL
+from .sparse import FixedPattern, PatternLDL, SPDFactor
 from .surface import DesignSurface
 from .symmetry import SymmetricParam, Symmetry, param_matrix
 
@@ -376,8 +376,8 @@ class CongruenceProblem:
         # the correction of least norm: normal equations with a tiny ridge (their
         # null space gets no component from A^T r); a direct solve, 10x faster
         # than LSQR here (c2-768: 1.3 ms against 13 ms) and within 1e-6 rad of it
-        M = (A.T @ A + 1e-10 * sp.identity(self.nbeta)).tocsc()
-        return x0 + PatternLDL().factor(M).solve(A.T @ (rhs - A @ x0))
+        M = A.T @ A + 1e-10 * sp.identity(self.nbeta)
+        return x0 + SPDFactor(M, None).solve(A.T @ (rhs - A @ x0))
 
     # -------------------------------------------------------------- terms
     def _set_means(self, values: np.ndarray, fixed: np.ndarray) -> np.ndarray:

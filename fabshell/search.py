@@ -909,6 +909,15 @@ class MergeSearch:
         """
         return sorted(cands, key=lambda c: self.missed_by.get(self._pair_key(st, c), -1.0))
 
+    def _missed(self, new: SearchState | None, rec: SearchRecord) -> float:
+        """How far an attempt missed (``missed_by``): 0 kept, else its largest optimizer
+        violation in units of the reported tolerances; degenerate elements last."""
+        if new is not None:
+            return 0.0
+        if not rec.optimizer_worst:
+            return float("inf")
+        return excess(rec.optimizer_worst, dict(self.opt.give_up_limits))
+
     def _fail(self, st: SearchState, c) -> None:
         key = self._pair_key(st, c)
         self.failed[key] = self.version
@@ -937,28 +946,22 @@ class MergeSearch:
         decides.  ``resolve``: recompute the correspondences first (as a round does)."""
         if resolve:
             groups = [(self._resolve_groups(st, [g]) or [g])[0] for g in groups]
-        if len(groups) == 1 or self.workers <= 1:
+        in_workers = len(groups) > 1 and self.workers > 1
+        if in_workers:
+            results = self._parallel(st, groups, note)
+        else:
             results = []
             for grp in groups:
                 new, _, _ = self.attempt(st, grp, note, give_up=True)
-                results.append((new, None, self.records[-1]))
+                results.append((new, self.records[-1]))
                 if new is not None:
                     break
-        else:
-            results = [(new, rec, rec) for new, rec in self._parallel(st, groups, note)]
         winner = None
-        limits = dict(self.opt.give_up_limits)
         # sequential: up to a success
-        for grp, (new, rec, seen) in zip(groups, results, strict=False):
-            if rec is not None:
+        for grp, (new, rec) in zip(groups, results, strict=False):
+            if in_workers:  # made in a worker: not yet in this process's records
                 self.records.append(rec)
-            self.missed_by[self._pair_key(st, grp[0])] = (
-                0.0
-                if new is not None
-                else excess(seen.optimizer_worst, limits)
-                if seen.optimizer_worst
-                else float("inf")  # degenerate elements: last
-            )
+            self.missed_by[self._pair_key(st, grp[0])] = self._missed(new, rec)
             if new is None:
                 self._fail(st, grp[0])
             elif winner is None:
