@@ -62,7 +62,13 @@ from .mesh import QuadMesh, VertexTag
 from .metrics import contacts
 from .sparse import FixedPattern, PatternLDL, SPDFactor
 from .surface import DesignSurface
-from .symmetry import SymmetricParam, Symmetry, param_matrix
+from .symmetry import (
+    SymmetricParam,
+    Symmetry,
+    contact_images,
+    param_matrix,
+    proper_orbit_reps,
+)
 
 
 def optimization_free_mask(mesh: QuadMesh) -> np.ndarray:
@@ -143,10 +149,25 @@ class OptimizeResult:
     gave_up: str | None = None  # why the least squares gave up early (None: they did not)
 
 
-def _ks(g: np.ndarray, rho: float):
-    """Kreisselmeier-Steinhauser aggregate of ``g`` and its weights d KS / d g."""
+def _orbit_subset(items: np.ndarray, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The representatives among ``items`` of their orbits under the rotations
+    (``images (g, m)``, :func:`fabshell.symmetry.proper_orbit_reps`; ``items`` a
+    union of orbits) and the orbit sizes, as floats (weights)."""
+    reps, sizes = proper_orbit_reps(images)
+    keep = np.isin(reps, items)
+    return reps[keep], sizes[keep].astype(float)
+
+
+def _ks(g: np.ndarray, rho: float, count: np.ndarray | None = None):
+    """Kreisselmeier-Steinhauser aggregate of ``g`` and its weights d KS / d g.
+
+    ``count``: how many items each entry stands for (orbits of the rotations):
+    the aggregate of the items with every entry repeated ``count`` times.
+    """
     gmax = float(np.max(g))
     e = np.exp(rho * (g - gmax))
+    if count is not None:
+        e = e * count
     s = float(e.sum())
     return gmax + np.log(s) / rho, e / s
 
@@ -221,13 +242,23 @@ class CongruenceProblem:
         free_sets: np.ndarray | None = None,
         fixed_bevels: np.ndarray | None = None,
         param: SymmetricParam | None = None,
+        by_orbits: bool = False,
     ):
         """``active_vertices (n,) bool``: only these vertices move (a local problem
         around a merge).  ``free_sets (k,) bool``: the sets whose mold features
         ``L*`` are variables (all their faces must be active); the others keep the
         means they have in ``start``.  ``fixed_bevels (k, 4)``: the bevels of sets
         untouched by a local problem.  ``param``: a prebuilt symmetric
-        parametrisation (its matrix cached on it) shared between problems."""
+        parametrisation (its matrix cached on it) shared between problems.
+
+        ``by_orbits``: evaluate one face, contact and target vertex per orbit
+        of the rotations, each counted as many times as its orbit has items.
+        The vertices keep the rotations (the parametrisation), so every item
+        of an orbit has the residual of its representative (the design
+        surface is symmetric to round-off): the objective, the aggregated
+        constraints, the maxima and the normal equations of least squares are
+        those of the whole shell, for 1/g of the work.  Not with a local
+        problem."""
         self.mesh = mesh
         self.design = design
         self.assignment = assignment
@@ -283,6 +314,13 @@ class CongruenceProblem:
         if bad.any():
             raise ValueError("a free set has faces outside the active region")
         self.T = np.flatnonzero(self.has_target & (self.moving if self.local else True))
+        # how many items of the whole shell each active face, contact and target stands for
+        self.wF, self.wT = np.ones(len(self.F)), np.ones(len(self.T))
+        self.by_orbits = by_orbits and not self.local and sym.g > 1
+        if self.by_orbits:
+            rot = [op for op in sym.ops if op.proper]
+            self.F, self.wF = _orbit_subset(self.F, np.array([op.face_perm for op in rot]))
+            self.T, self.wT = _orbit_subset(self.T, np.array([op.vertex_perm for op in rot]))
         self.fixed_bevels = (
             np.zeros((k, 4)) if fixed_bevels is None else np.asarray(fixed_bevels, float)
         )
@@ -298,6 +336,9 @@ class CongruenceProblem:
             self.C = np.flatnonzero(cmask)
         else:
             self.C = np.zeros(0, np.int64)
+        self.wC = np.ones(len(self.C))
+        if self.by_orbits and len(self.C):
+            self.C, self.wC = _orbit_subset(self.C, contact_images(sym, self.pairs, self.faces))
         self.nL = 6 * int(self.free_sets.sum())
         self.nz = self.ny + self.nbeta + self.nL
         self.L_col = np.full(k, -1, np.int64)
@@ -371,13 +412,16 @@ class CongruenceProblem:
             (np.ones(int(free.sum())), (rows[free], col[free])), shape=(len(phi), self.nbeta)
         )
         # the bisector of every free slot: the least-norm correction from it
-        uses = np.bincount(col[free], minlength=self.nbeta)
-        x0 = np.bincount(col[free], np.r_[phi, phi][free] / 2, self.nbeta) / np.maximum(uses, 1)
+        w2 = np.tile(self.wC, 2)[free]  # contacts of an orbit count as many times
+        uses = np.bincount(col[free], w2, self.nbeta)
+        x0 = np.bincount(col[free], w2 * np.r_[phi, phi][free] / 2, self.nbeta)
+        x0 /= np.maximum(uses, 1)
         # the correction of least norm: normal equations with a tiny ridge (their
         # null space gets no component from A^T r); a direct solve, 10x faster
         # than LSQR here (c2-768: 1.3 ms against 13 ms) and within 1e-6 rad of it
-        M = A.T @ A + 1e-10 * sp.identity(self.nbeta)
-        return x0 + SPDFactor(M, None).solve(A.T @ (rhs - A @ x0))
+        W = sp.diags(self.wC)
+        M = A.T @ W @ A + 1e-10 * sp.identity(self.nbeta)
+        return x0 + SPDFactor(M, None).solve(A.T @ (self.wC * (rhs - A @ x0)))
 
     # -------------------------------------------------------------- terms
     def _set_means(self, values: np.ndarray, fixed: np.ndarray) -> np.ndarray:
@@ -386,7 +430,7 @@ class CongruenceProblem:
         m = fixed.copy()
         free = self.free_sets
         if free.any():
-            sums = np.bincount(lab, values, self.k)
+            sums = np.bincount(lab, self.wF * values, self.k)
             m[free] = sums[free] / self.counts[free]
         return m
 
@@ -475,19 +519,22 @@ class CongruenceProblem:
         """F_t over the active items (for a local problem: F_t minus a constant)."""
         t = self.terms(z)
         o = self.opt
-        Fs = float(np.sum(self.feat_weight * t.rfeat**2) + np.sum(t.rc**2))
-        Fa = float(np.sum(t.dvec**2))
-        Ff = float(np.sum(t.rf**2)) if self.bevel_mode is BevelMode.MOLD else 0.0
+        wF, wT, wC = self.wF, self.wT, self.wC
+        Fs = float(wF @ (t.rfeat**2 @ self.feat_weight) + wF @ t.rc**2)
+        Fa = float(wT @ np.sum(t.dvec**2, axis=1))
+        Ff = float(wC @ t.rf**2) if self.bevel_mode is BevelMode.MOLD else 0.0
         F = (o.w_similarity * Fs + o.w_approximation * Fa + o.w_facing * Ff) / self.f_scale
         if grad is not None and grad.size:
             s = 1.0 / self.f_scale
-            Gx, gL = self._feat_grads(t, o.w_similarity * s * 2 * self.feat_weight * t.rfeat)
+            Gx, gL = self._feat_grads(
+                t, o.w_similarity * s * 2 * wF[:, None] * self.feat_weight * t.rfeat
+            )
             # h-term: sum (c_f - cbar)^2; the mean's own derivative cancels
-            Gx += _scatter(t.c_grad, self.Qidx[self.F], o.w_similarity * s * 2 * t.rc, self.n)
-            Gx[self.T] += o.w_approximation * s * 2 * t.dvec
+            Gx += _scatter(t.c_grad, self.Qidx[self.F], o.w_similarity * s * 2 * wF * t.rc, self.n)
+            Gx[self.T] += o.w_approximation * s * 2 * wT[:, None] * t.dvec
             g_rf = None
             if self.bevel_mode is BevelMode.MOLD and len(t.rf):
-                g_rf = o.w_facing * s * 2 * t.rf
+                g_rf = o.w_facing * s * 2 * wC * t.rf
                 Gx += _scatter(t.phi_grad, t.phi_ids, g_rf, self.n)
             grad[:] = self._pack(Gx, g_rf, gL)
         return F
@@ -543,23 +590,23 @@ class CongruenceProblem:
             gx = g_rf = gL = None
             if name == "congruence":
                 tol2 = self.tol.feature_m**2
-                val, w = _ks((t.rfeat**2 / tol2).reshape(-1) - 1, rho)
+                val, w = _ks((t.rfeat**2 / tol2).reshape(-1) - 1, rho, np.repeat(self.wF, 6))
                 if want:
                     gx, gL = self._feat_grads(t, w.reshape(-1, 6) * 2 * t.rfeat / tol2)
             elif name == "planarity":
                 tol2 = self.tol.planar_m**2
-                val, w = _ks(t.c**2 / tol2 - 1, rho)
+                val, w = _ks(t.c**2 / tol2 - 1, rho, self.wF)
                 if want:
                     gx = _scatter(t.c_grad, QF, w * 2 * t.c / tol2, self.n)
             elif name == "surface":
                 tol2 = self.tol.surface_m**2
-                val, w = _ks(np.sum(t.dvec**2, axis=1) / tol2 - 1, rho)
+                val, w = _ks(np.sum(t.dvec**2, axis=1) / tol2 - 1, rho, self.wT)
                 if want:
                     gx = np.zeros((self.n, 3))
                     gx[self.T] = (w * 2 / tol2)[:, None] * t.dvec
             elif name == "facing":
                 tol2 = (2 * self.tol.facing_rad) ** 2
-                val, w = _ks(t.rf**2 / tol2 - 1, rho)
+                val, w = _ks(t.rf**2 / tol2 - 1, rho, self.wC)
                 if want:
                     g_rf = w * 2 * t.rf / tol2
                     gx = _scatter(t.phi_grad, t.phi_ids, g_rf, self.n)
@@ -568,19 +615,20 @@ class CongruenceProblem:
             elif name == "volume":
                 ts = self.tol.area_spread
                 q = t.area / t.amean - 1
-                val, w = _ks((q / ts) ** 2 - 1, rho)
+                val, w = _ks((q / ts) ** 2 - 1, rho, self.wF)
                 if want:
                     wq = w * 2 * q / ts**2
                     lab = self.labels[self.F]
-                    # free sets: dq_f/dA_g = delta_fg / Abar - A_f / (Abar^2 n_c) for g in f's set
+                    # free sets: dq_f/dA_g = delta_fg / Abar - A_f / (Abar^2 n_c) for g in f's
+                    # set (each active face g standing for wF_g faces of the set)
                     amean_set = self._set_means(t.area, self.amean0)
                     corr = np.bincount(lab, wq * t.area, self.k) / (amean_set**2 * self.counts)
                     corr = np.where(self.free_sets, corr, 0.0)
-                    gx = _scatter(t.area_grad, QF, wq / t.amean - corr[lab], self.n)
+                    gx = _scatter(t.area_grad, QF, wq / t.amean - self.wF * corr[lab], self.n)
             else:  # area: keep min_area_ratio of the reference area
                 m = self.tol.min_area_ratio
                 ref = self.ref_area[self.F]
-                val, w = _ks((m - t.area / ref) / m, rho)
+                val, w = _ks((m - t.area / ref) / m, rho, self.wF)
                 if want:
                     gx = _scatter(t.area_grad, QF, -w / (m * ref), self.n)
             result[i] = val
@@ -621,6 +669,8 @@ class CongruenceProblem:
         F = self.F
         QF = self.Qidx[F]
         nF = len(F)
+        # rows of an orbit's representative stand for the orbit: sqrt of its size
+        rF, rT, rC = np.sqrt(self.wF), np.sqrt(self.wT), np.sqrt(self.wC)
 
         def hinge(v):
             a = np.abs(v)
@@ -631,7 +681,7 @@ class CongruenceProblem:
             jac = None
             if name == "congruence":
                 ft = tl.feature_m if tl.feature_m is not None else tl.nominal_feature_m
-                sw = np.tile(np.sqrt(self.feat_weight), nF) * wt / ft
+                sw = np.tile(np.sqrt(self.feat_weight), nF) * np.repeat(rF, 6) * wt / ft
                 vals = t.rfeat.reshape(-1) * sw
                 if want_jac:
                     col = self.L_col[self.labels[F]]
@@ -644,15 +694,15 @@ class CongruenceProblem:
                         [(cols, -sw, free)],
                     )
             elif name == "planarity":
-                sc = np.full(nF, wt / tl.planar_m)
+                sc = rF * wt / tl.planar_m
                 vals = t.c * sc
                 if want_jac:
                     jac = (t.c_grad, QF, sc, [])
             elif name == "facing":
                 h, d = hinge(t.rf / (2 * tl.facing_rad))
-                vals = wt * h
+                vals = rC * wt * h
                 if want_jac:
-                    scale = wt * d / (2 * tl.facing_rad)
+                    scale = rC * wt * d / (2 * tl.facing_rad)
                     extra = []
                     if self.bevel_mode is BevelMode.MOLD:
                         for b in (self.beta_a[self.C], self.beta_b[self.C]):
@@ -666,27 +716,29 @@ class CongruenceProblem:
                 h, d = hinge(dist / tl.surface_m)
                 pull = self.opt.lsq_surface_pull
                 m = len(dist)
-                vals = np.concatenate([wt * h, pull * dist / tl.surface_m])
+                vals = np.tile(rT, 2) * np.concatenate([wt * h, pull * dist / tl.surface_m])
                 if want_jac:
                     unit = t.dvec / np.maximum(dist, 1e-300)[:, None]
                     local = np.concatenate([unit, unit])[:, None, :]
                     ids = np.concatenate([self.T, self.T])[:, None]
-                    scale = np.concatenate([wt * d / tl.surface_m, np.full(m, pull / tl.surface_m)])
+                    scale = np.tile(rT, 2) * np.concatenate(
+                        [wt * d / tl.surface_m, np.full(m, pull / tl.surface_m)]
+                    )
                     jac = (local, ids, scale, [])
             elif name == "volume":
                 h, d = hinge((t.area / t.amean - 1) / tl.area_spread)
-                vals = wt * h
+                vals = rF * wt * h
                 if want_jac:
-                    jac = (t.area_grad, QF, wt * d / (t.amean * tl.area_spread), [])
+                    jac = (t.area_grad, QF, rF * wt * d / (t.amean * tl.area_spread), [])
             else:  # area: at least min_area_ratio of the reference area
                 m = tl.min_area_ratio
                 ref = self.ref_area[F]
                 viol = (
                     np.maximum((m + 0.05) - t.area / ref, 0.0) / 0.05
                 )  # starts 5 % above the limit
-                vals = wt * viol
+                vals = rF * wt * viol
                 if want_jac:
-                    jac = (t.area_grad, QF, -wt * (viol > 0) / (0.05 * ref), [])
+                    jac = (t.area_grad, QF, -rF * wt * (viol > 0) / (0.05 * ref), [])
             out.append((name, vals, jac))
         return out
 
@@ -977,7 +1029,9 @@ def _nlopt_phase(p: CongruenceProblem, z0: np.ndarray, elapsed: float, progress=
     return best["z"], best["n"], status
 
 
-def _fold_guard_rows(p: CongruenceProblem, x: np.ndarray, thickness_m: float, keep: float):
+def _fold_guard_rows(
+    p: CongruenceProblem, x: np.ndarray, thickness_m: float, keep: float, faces=slice(None)
+):
     """Linear rows ``G beta <= h`` that keep every top edge of every element pointing the
     way its bottom edge does, at least ``keep`` of its length.
 
@@ -985,11 +1039,12 @@ def _fold_guard_rows(p: CongruenceProblem, x: np.ndarray, thickness_m: float, ke
     edge i offset outward by ``delta_i = tau tan(beta_i)``, so the signed length of top
     edge j along bottom edge j is exactly linear in ``delta``: ``s_j = L_j + A_ji delta_i``.
     With ``tan(beta) ~ beta`` (|beta| well below 1 rad here), ``s_j >= keep L_j`` is
-    ``-tau A_ji beta_slot(i) <= (1 - keep) L_j``.  Returns ``(G (4N, 4k) csr, h (4N,))``.
+    ``-tau A_ji beta_slot(i) <= (1 - keep) L_j``.  Returns ``(G (4N, 4k) csr, h (4N,))``
+    over the elements ``faces`` (default all N).
     """
     from .elements import build_elements
 
-    P = x[p.faces]
+    P = x[p.faces[faces]]
     N = len(P)
     d0 = 1e-3  # metres of offset; the top is linear in it, so any size gives A exactly
 
@@ -1006,8 +1061,8 @@ def _fold_guard_rows(p: CongruenceProblem, x: np.ndarray, thickness_m: float, ke
         bev = np.zeros((N, 4))
         bev[:, i] = np.arctan(d0 / thickness_m)
         A[:, :, i] = (signed_top(bev)[0] - s0) / d0
-    slot = p.assignment.side_slot()  # (N, 4) slot of each face side
-    cols = (p.labels[:, None] * 4 + slot)[:, None, :].repeat(4, axis=1)  # (N, 4 j, 4 i)
+    slot = p.assignment.side_slot()[faces]  # (N, 4) slot of each face side
+    cols = (p.labels[faces][:, None] * 4 + slot)[:, None, :].repeat(4, axis=1)  # (N, 4 j, 4 i)
     rows = np.arange(4 * N).reshape(N, 4)[:, :, None].repeat(4, axis=2)
     G = sp.csr_matrix(
         ((-thickness_m * A).ravel(), (rows.ravel(), cols.ravel())), shape=(4 * N, 4 * p.k)
@@ -1026,22 +1081,29 @@ def minimax_bevels(
     also no element's top edge shorter than ``keep`` of its bottom edge (no folded
     solids, :func:`_fold_guard_rows`).  Returns the ``(k, 4)`` bevels and the
     largest facing deviation ``t / 2`` (radians).  Only for ``mold`` bevels.
+
+    Over every contact and element of the shell; for a problem ``by_orbits``,
+    one per orbit of the rotations (the others repeat their rows exactly).
     """
     from scipy.optimize import linprog
 
     k = p.k
-    C = np.arange(len(p.pairs))
+    if p.by_orbits:
+        C, count, faces = p.C, p.wC, p.F
+    else:
+        C, count, faces = np.arange(len(p.pairs)), np.ones(len(p.pairs)), slice(None)
     if p.bevel_mode is not BevelMode.MOLD or not len(C):
         return np.zeros((k, 4)), 0.0
     phi = _fold(p, x, C)[0]
     c = len(phi)
     nb = 4 * k
     rows = np.r_[np.arange(c), np.arange(c)]
-    cols = np.r_[p.beta_a, p.beta_b]
+    beta_a, beta_b = p.beta_a[C], p.beta_b[C]
+    cols = np.r_[beta_a, beta_b]
     Bm = sp.csr_matrix((np.ones(2 * c), (rows, cols)), shape=(c, nb))
     ones = sp.csr_matrix(np.ones((c, 1)))
     if thickness_m is not None:
-        G, h = _fold_guard_rows(p, x, thickness_m, keep)
+        G, h = _fold_guard_rows(p, x, thickness_m, keep, faces)
     else:
         G, h = sp.csr_matrix((0, nb)), np.zeros(0)
     # phi - B beta <= t  ->  -B beta - t <= -phi ;  B beta - phi <= t  ->  B beta - t <= phi
@@ -1066,9 +1128,9 @@ def minimax_bevels(
     # solids).  Second stage: among the minimax solutions, the bevels nearest
     # the bisectors (phi / 2 averaged over each slot's contacts), in the 1-norm.
     ref = np.zeros(nb)
-    np.add.at(ref, p.beta_a, phi / 2)
-    np.add.at(ref, p.beta_b, phi / 2)
-    uses = np.bincount(np.r_[p.beta_a, p.beta_b], minlength=nb)
+    np.add.at(ref, beta_a, count * phi / 2)
+    np.add.at(ref, beta_b, count * phi / 2)
+    uses = np.bincount(np.r_[beta_a, beta_b], np.r_[count, count], nb)
     ref = np.where(uses > 0, ref / np.maximum(uses, 1), 0.0)
     t1 = t_star * (1 + 1e-6) + 1e-9
     eye = sp.identity(nb, format="csr")
@@ -1089,5 +1151,5 @@ def minimax_bevels(
         cost2, A_ub=A2, b_ub=b2, bounds=[(-1.0, 1.0)] * nb + [(0.0, None)] * nb, method="highs"
     )
     beta = res2.x[:nb] if res2.success else res.x[:nb]
-    dev = float(np.max(np.abs(phi - beta[p.beta_a] - beta[p.beta_b]))) / 2
+    dev = float(np.max(np.abs(phi - beta[beta_a] - beta[beta_b]))) / 2
     return beta.reshape(k, 4), dev

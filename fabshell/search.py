@@ -343,6 +343,9 @@ class MergeSearch:
             free = np.zeros(a.k, bool)
             free[list(merged_sets)] = True
             kw.update(active_vertices=active, free_sets=free)
+        else:
+            # one item per orbit of the rotations: the same problem for 1/g of the work
+            kw.update(by_orbits=True)
         return CongruenceProblem(
             self.mesh,
             self.design,

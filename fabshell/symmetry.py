@@ -244,6 +244,49 @@ def symmetrize(mesh: QuadMesh, sym: Symmetry) -> QuadMesh:
     return mesh.with_vertices(acc / len(sym.ops))
 
 
+def proper_orbit_reps(images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One representative per orbit of items under the rotations, and the orbit sizes.
+
+    ``images (g, m)``: the item that item ``i`` maps to under each rotation
+    (``images[r, i]``, the identity among them).  Returns ``(reps (r,),
+    sizes (r,))``: the item of least index of every orbit, and how many
+    items its orbit holds.  The least index over the images is the same for
+    every item of an orbit because the rotations form a group.
+    """
+    least = images.min(axis=0)
+    reps = np.flatnonzero(least == np.arange(images.shape[1]))
+    sizes = np.bincount(least, minlength=images.shape[1])[reps]
+    return reps, sizes
+
+
+def contact_images(sym: Symmetry, pairs: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """``(g, c)``: the contact each contact maps to under each rotation of ``sym``.
+
+    ``pairs (c, 4)``: ``(face a, side a, face b, side b)`` (:func:`fabshell.metrics.contacts`);
+    a contact is its mesh edge, named by the sorted pair of its vertices.
+    """
+    pa, ja = pairs[:, 0], pairs[:, 1]
+    v0, v1 = faces[pa, ja], faces[pa, (ja + 1) % 4]
+    n = int(faces.max()) + 1
+
+    def key(a, b):
+        return np.minimum(a, b) * n + np.maximum(a, b)
+
+    own = key(v0, v1)
+    order = np.argsort(own)
+    out = []
+    for op in sym.ops:
+        if not op.proper:
+            continue
+        k = key(op.vertex_perm[v0], op.vertex_perm[v1])
+        pos = np.searchsorted(own[order], k)
+        hit = order[np.clip(pos, 0, len(order) - 1)]
+        if not np.array_equal(own[hit], k):
+            raise ValueError("a rotation of the shell maps a contact onto no contact")
+        out.append(hit)
+    return np.array(out)
+
+
 class SymmetricParam:
     """Vertex displacements that keep a set of symmetries: ``dx = B y``.
 

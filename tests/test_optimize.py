@@ -103,6 +103,57 @@ def test_local_problem_gradients(rng):
     assert np.abs(fd_directional(p.residuals, z, D) - ref).max() <= 1e-6 * np.abs(ref).max()
 
 
+@pytest.mark.parametrize(
+    "name, k, mode, mirror", [("c2-48", 9, "mold", False), ("c2-192", 20, "prism", True)]
+)
+def test_problem_by_orbits_is_the_whole_problem(rng, name, k, mode, mirror):
+    """One item per orbit of the rotations, weighted by the orbit's size, gives the
+    whole shell's problem: residual norm, normal equations, maxima, objective,
+    aggregated constraints and their gradients, and the optimizer's path (equal to
+    round-off and the closest-point iteration's precision)."""
+    whole = problem(name, k, mode, mirror)
+    reduced = problem(name, k, mode, mirror, by_orbits=True)
+    g = detect_symmetry(shell(name)[0]).g
+    assert g == 4
+    assert len(reduced.F) * g == len(whole.F)
+    assert len(reduced.C) * g == len(whole.C)
+    assert reduced.wT.sum() == len(whole.T) and len(reduced.T) < len(whole.T)
+    assert np.allclose(reduced.initial_z(), whole.initial_z(), atol=1e-9)
+    z = whole.initial_z() + rng.normal(scale=0.003, size=whole.nz)
+    rw, rr = whole.residuals(z), reduced.residuals(z)
+    assert np.isclose(rw @ rw, rr @ rr, rtol=1e-9)
+    Jw, Jr = whole.jacobian(z), reduced.jacobian(z)
+    Hw, Hr = (Jw.T @ Jw).toarray(), (Jr.T @ Jr).toarray()
+    assert np.abs(Hw - Hr).max() <= 1e-9 * np.abs(Hw).max()
+    assert np.allclose(Jw.T @ rw, Jr.T @ rr, rtol=0, atol=1e-9 * np.abs(Jw.T @ rw).max())
+    ww, wr = whole.worst(z), reduced.worst(z)
+    assert ww.keys() == wr.keys() and all(np.isclose(ww[b], wr[b], rtol=1e-9) for b in ww)
+    gw, gr = np.zeros(whole.nz), np.zeros(whole.nz)
+    assert np.isclose(whole.objective(z, gw), reduced.objective(z, gr), rtol=1e-9)
+    assert np.allclose(gw, gr, rtol=0, atol=1e-9 * np.abs(gw).max())
+    n = len(whole.constraint_names())
+    Gw, Gr = np.zeros((n, whole.nz)), np.zeros((n, whole.nz))
+    cw = whole.constraints(np.zeros(n), z, Gw).copy()
+    cr = reduced.constraints(np.zeros(n), z, Gr).copy()
+    assert np.allclose(cw, cr, rtol=0, atol=1e-7)
+    assert np.allclose(Gw, Gr, rtol=0, atol=1e-9 * np.abs(Gw).max())
+    # the minimax bevels: the same linear program without its repeated rows
+    x = whole.vertices(z)
+    (bw, dw), (br, dr) = minimax_bevels(whole, x, 0.1), minimax_bevels(reduced, x, 0.1)
+    assert np.isclose(dw, dr, rtol=1e-9)
+    assert np.abs(bw - br).max() <= 1e-6
+    # the same least-squares steps from the same start, to the conditioning of the
+    # damped normal equations (their 1e-12 round-off becomes ~1e-4 of a step)
+    opts = OptimizeOptions(algorithm="none", lm_iterations=4, lsq_rounds=1)
+    whole.opt = reduced.opt = opts
+    a, b = optimize(whole), optimize(reduced)
+    assert a.lm_iterations == b.lm_iterations == 4
+    ra, rb = whole.residuals(a.z), whole.residuals(b.z)
+    assert np.isclose(ra @ ra, rb @ rb, rtol=1e-4)
+    moved = np.abs(a.vertices - whole.x0).max()
+    assert np.abs(a.vertices - b.vertices).max() <= 1e-3 * moved
+
+
 def test_one_merge_is_optimized_to_feasibility():
     p = problem("c2-48", 11)  # one merge below the 12 orbits
     start = p.initial_z()
