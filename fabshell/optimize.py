@@ -158,6 +158,18 @@ def _orbit_subset(items: np.ndarray, images: np.ndarray) -> tuple[np.ndarray, np
     return reps[keep], sizes[keep].astype(float)
 
 
+def _keeps_rotations(sym: Symmetry, x: np.ndarray, tol_rel: float = 1e-9) -> bool:
+    """Whether the vertices ``x (n, 3)`` are mapped onto each other by every rotation of
+    ``sym`` (to ``tol_rel`` of their span): the condition for evaluating a problem by
+    orbits (a start that is not symmetric is evaluated on the whole shell)."""
+    tol = tol_rel * max(float(np.ptp(x, axis=0).max()), 1.0)
+    return all(
+        np.abs(op.apply(x, sym.centre) - x[op.vertex_perm]).max() <= tol
+        for op in sym.ops
+        if op.proper
+    )
+
+
 def _ks(g: np.ndarray, rho: float, count: np.ndarray | None = None):
     """Kreisselmeier-Steinhauser aggregate of ``g`` and its weights d KS / d g.
 
@@ -316,7 +328,9 @@ class CongruenceProblem:
         self.T = np.flatnonzero(self.has_target & (self.moving if self.local else True))
         # how many items of the whole shell each active face, contact and target stands for
         self.wF, self.wT = np.ones(len(self.F)), np.ones(len(self.T))
-        self.by_orbits = by_orbits and not self.local and sym.g > 1
+        self.by_orbits = (
+            by_orbits and not self.local and sym.g > 1 and _keeps_rotations(sym, self.x0)
+        )
         if self.by_orbits:
             rot = [op for op in sym.ops if op.proper]
             self.F, self.wF = _orbit_subset(self.F, np.array([op.face_perm for op in rot]))

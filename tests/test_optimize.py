@@ -142,6 +142,10 @@ def test_problem_by_orbits_is_the_whole_problem(rng, name, k, mode, mirror):
     (bw, dw), (br, dr) = minimax_bevels(whole, x, 0.1), minimax_bevels(reduced, x, 0.1)
     assert np.isclose(dw, dr, rtol=1e-9)
     assert np.abs(bw - br).max() <= 1e-6
+    # a start that does not keep the rotations is evaluated on the whole shell
+    x_bent = whole.x0.copy()
+    x_bent[0] += 1e-4
+    assert not problem(name, k, mode, mirror, by_orbits=True, start=x_bent).by_orbits
     # the same least-squares steps from the same start, to the conditioning of the
     # damped normal equations (their 1e-12 round-off becomes ~1e-4 of a step)
     opts = OptimizeOptions(algorithm="none", lm_iterations=4, lsq_rounds=1)
