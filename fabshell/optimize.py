@@ -62,13 +62,7 @@ from .mesh import QuadMesh, VertexTag
 from .metrics import contacts
 from .sparse import FixedPattern, PatternLDL, SPDFactor
 from .surface import DesignSurface
-from .symmetry import (
-    SymmetricParam,
-    Symmetry,
-    contact_images,
-    param_matrix,
-    proper_orbit_reps,
-)
+from .symmetry import SymmetricParam, Symmetry, contact_orbits, param_matrix
 
 
 def optimization_free_mask(mesh: QuadMesh) -> np.ndarray:
@@ -149,13 +143,11 @@ class OptimizeResult:
     gave_up: str | None = None  # why the least squares gave up early (None: they did not)
 
 
-def _orbit_subset(items: np.ndarray, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The representatives among ``items`` of their orbits under the rotations
-    (``images (g, m)``, :func:`fabshell.symmetry.proper_orbit_reps`; ``items`` a
-    union of orbits) and the orbit sizes, as floats (weights)."""
-    reps, sizes = proper_orbit_reps(images)
-    keep = np.isin(reps, items)
-    return reps[keep], sizes[keep].astype(float)
+def _half_fold_means(slot: np.ndarray, phi: np.ndarray, count: np.ndarray, n: int) -> np.ndarray:
+    """``(n,)`` the bisector bevel of every slot: ``phi / 2`` averaged over the contact
+    sides ``slot`` of that slot (each counted ``count`` times); 0 for an unused slot."""
+    uses = np.bincount(slot, count, n)
+    return np.bincount(slot, count * phi / 2, n) / np.maximum(uses, 1)
 
 
 def _keeps_rotations(sym: Symmetry, x: np.ndarray, tol_rel: float = 1e-9) -> bool:
@@ -331,10 +323,10 @@ class CongruenceProblem:
         self.by_orbits = (
             by_orbits and not self.local and sym.g > 1 and _keeps_rotations(sym, self.x0)
         )
-        if self.by_orbits:
-            rot = [op for op in sym.ops if op.proper]
-            self.F, self.wF = _orbit_subset(self.F, np.array([op.face_perm for op in rot]))
-            self.T, self.wT = _orbit_subset(self.T, np.array([op.vertex_perm for op in rot]))
+        if self.by_orbits:  # every face, target and contact is active: take their orbits
+            self.F, self.wF = sym.orbit_rep, sym.orbit_sizes.astype(float)
+            self.T, sizes = np.unique(sym.vertex_rep[self.T], return_counts=True)
+            self.wT = sizes.astype(float)
         self.fixed_bevels = (
             np.zeros((k, 4)) if fixed_bevels is None else np.asarray(fixed_bevels, float)
         )
@@ -352,7 +344,8 @@ class CongruenceProblem:
             self.C = np.zeros(0, np.int64)
         self.wC = np.ones(len(self.C))
         if self.by_orbits and len(self.C):
-            self.C, self.wC = _orbit_subset(self.C, contact_images(sym, self.pairs, self.faces))
+            self.C, sizes = contact_orbits(sym, mesh)
+            self.wC = sizes.astype(float)
         self.nL = 6 * int(self.free_sets.sum())
         self.nz = self.ny + self.nbeta + self.nL
         self.L_col = np.full(k, -1, np.int64)
@@ -426,10 +419,9 @@ class CongruenceProblem:
             (np.ones(int(free.sum())), (rows[free], col[free])), shape=(len(phi), self.nbeta)
         )
         # the bisector of every free slot: the least-norm correction from it
-        w2 = np.tile(self.wC, 2)[free]  # contacts of an orbit count as many times
-        uses = np.bincount(col[free], w2, self.nbeta)
-        x0 = np.bincount(col[free], w2 * np.r_[phi, phi][free] / 2, self.nbeta)
-        x0 /= np.maximum(uses, 1)
+        x0 = _half_fold_means(
+            col[free], np.r_[phi, phi][free], np.tile(self.wC, 2)[free], self.nbeta
+        )
         # the correction of least norm: normal equations with a tiny ridge (their
         # null space gets no component from A^T r); a direct solve, 10x faster
         # than LSQR here (c2-768: 1.3 ms against 13 ms) and within 1e-6 rad of it
@@ -1141,11 +1133,7 @@ def minimax_bevels(
     # LP's vertex solution sits on the bounds (+-1 rad: sheared, even folded,
     # solids).  Second stage: among the minimax solutions, the bevels nearest
     # the bisectors (phi / 2 averaged over each slot's contacts), in the 1-norm.
-    ref = np.zeros(nb)
-    np.add.at(ref, beta_a, count * phi / 2)
-    np.add.at(ref, beta_b, count * phi / 2)
-    uses = np.bincount(np.r_[beta_a, beta_b], np.r_[count, count], nb)
-    ref = np.where(uses > 0, ref / np.maximum(uses, 1), 0.0)
+    ref = _half_fold_means(cols, np.r_[phi, phi], np.r_[count, count], nb)
     t1 = t_star * (1 + 1e-6) + 1e-9
     eye = sp.identity(nb, format="csr")
     zeros = sp.csr_matrix((c, nb))

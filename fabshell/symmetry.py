@@ -244,47 +244,27 @@ def symmetrize(mesh: QuadMesh, sym: Symmetry) -> QuadMesh:
     return mesh.with_vertices(acc / len(sym.ops))
 
 
-def proper_orbit_reps(images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """One representative per orbit of items under the rotations, and the orbit sizes.
+def contact_orbits(sym: Symmetry, mesh: QuadMesh) -> tuple[np.ndarray, np.ndarray]:
+    """The orbits of the contacts (interior edges, in the order of
+    :func:`fabshell.metrics.contacts`) under the rotations: ``(reps (r,), sizes (r,))``,
+    the contact of least index of every orbit and how many contacts its orbit holds.
 
-    ``images (g, m)``: the item that item ``i`` maps to under each rotation
-    (``images[r, i]``, the identity among them).  Returns ``(reps (r,),
-    sizes (r,))``: the item of least index of every orbit, and how many
-    items its orbit holds.  The least index over the images is the same for
-    every item of an orbit because the rotations form a group.
+    Side j of face f goes to side ``(j + shift) % 4`` of its image; the least
+    index over the images is the same for every contact of an orbit because
+    the rotations form a group.
     """
-    least = images.min(axis=0)
-    reps = np.flatnonzero(least == np.arange(images.shape[1]))
-    sizes = np.bincount(least, minlength=images.shape[1])[reps]
-    return reps, sizes
-
-
-def contact_images(sym: Symmetry, pairs: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """``(g, c)``: the contact each contact maps to under each rotation of ``sym``.
-
-    ``pairs (c, 4)``: ``(face a, side a, face b, side b)`` (:func:`fabshell.metrics.contacts`);
-    a contact is its mesh edge, named by the sorted pair of its vertices.
-    """
-    pa, ja = pairs[:, 0], pairs[:, 1]
-    v0, v1 = faces[pa, ja], faces[pa, (ja + 1) % 4]
-    n = int(faces.max()) + 1
-
-    def key(a, b):
-        return np.minimum(a, b) * n + np.maximum(a, b)
-
-    own = key(v0, v1)
-    order = np.argsort(own)
-    out = []
+    ef, es = mesh.edge_faces, mesh.edge_sides
+    inner = np.flatnonzero(ef[:, 1] >= 0)
+    contact_of_edge = np.full(mesh.n_edges, -1, np.int64)
+    contact_of_edge[inner] = np.arange(len(inner))
+    f, j = ef[inner, 0], es[inner, 0]
+    least = np.arange(len(inner))
     for op in sym.ops:
-        if not op.proper:
-            continue
-        k = key(op.vertex_perm[v0], op.vertex_perm[v1])
-        pos = np.searchsorted(own[order], k)
-        hit = order[np.clip(pos, 0, len(order) - 1)]
-        if not np.array_equal(own[hit], k):
-            raise ValueError("a rotation of the shell maps a contact onto no contact")
-        out.append(hit)
-    return np.array(out)
+        if op.proper:
+            image = mesh.face_edges[op.face_perm[f], (j + op.face_shift[f]) % 4]
+            least = np.minimum(least, contact_of_edge[image])
+    reps = np.flatnonzero(least == np.arange(len(inner)))
+    return reps, np.bincount(least, minlength=len(inner))[reps]
 
 
 class SymmetricParam:
