@@ -29,7 +29,7 @@ from enum import Enum
 
 import numpy as np
 
-from .geometry import best_fit_planes, project_to_planes
+from .geometry import best_fit_planes, cross, project_to_planes
 from .mesh import QuadMesh
 
 
@@ -62,7 +62,7 @@ def side_normals(bottom: np.ndarray, normal: np.ndarray, bevels: np.ndarray) -> 
     """``(N, 4, 3)`` outward unit normals of the side planes."""
     t = np.roll(bottom, -1, axis=1) - bottom
     t /= np.linalg.norm(t, axis=2, keepdims=True)
-    m = np.cross(normal[:, None, :], t)
+    m = cross(normal[:, None, :], t)
     return -np.cos(bevels)[..., None] * m - np.sin(bevels)[..., None] * normal[:, None, :]
 
 
@@ -98,9 +98,7 @@ def fold_angles(mesh: QuadMesh, normals: np.ndarray) -> np.ndarray:
     t /= np.linalg.norm(t, axis=2, keepdims=True)
     ng = normals[np.where(nb >= 0, nb, 0)]
     nf = np.broadcast_to(normals[:, None, :], ng.shape)
-    phi = np.arctan2(
-        np.einsum("nkj,nkj->nk", np.cross(nf, ng), t), np.einsum("nkj,nkj->nk", nf, ng)
-    )
+    phi = np.arctan2(np.einsum("nkj,nkj->nk", cross(nf, ng), t), np.einsum("nkj,nkj->nk", nf, ng))
     return np.where(nb >= 0, phi, np.nan)
 
 
@@ -123,7 +121,7 @@ def mold_frames(bottoms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ex = bottoms[:, 1] - bottoms[:, 0]
     ex -= np.sum(ex * n, axis=1, keepdims=True) * n
     ex /= np.linalg.norm(ex, axis=1, keepdims=True)
-    ey = np.cross(n, ex)
+    ey = cross(n, ex)
     R = np.stack([ex, ey, n], axis=1)
     c = polygon_centroids(bottoms)
     return R, -np.einsum("kij,kj->ki", R, c)
@@ -131,8 +129,8 @@ def mold_frames(bottoms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def polygon_centroids(P: np.ndarray) -> np.ndarray:
     """Area centroids ``(k, 3)`` of planar quads ``(k, 4, 3)`` (each as two triangles)."""
-    a1 = np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)[:, None]
-    a2 = np.linalg.norm(np.cross(P[:, 2] - P[:, 0], P[:, 3] - P[:, 0]), axis=1)[:, None]
+    a1 = np.linalg.norm(cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)[:, None]
+    a2 = np.linalg.norm(cross(P[:, 2] - P[:, 0], P[:, 3] - P[:, 0]), axis=1)[:, None]
     c1 = (P[:, 0] + P[:, 1] + P[:, 2]) / 3
     c2 = (P[:, 0] + P[:, 2] + P[:, 3]) / 3
     return (a1 * c1 + a2 * c2) / (a1 + a2)

@@ -9,6 +9,22 @@ from __future__ import annotations
 import numpy as np
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a x b`` over the last axis (length 3), broadcast like ``np.cross``.
+
+    The same products as ``np.cross``, without its axis handling: 2-3 times
+    faster on the optimizer's arrays of a few hundred vectors, where
+    ``np.cross`` was a tenth of an attempt's time (c2-768).
+    """
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape), np.result_type(a, b))
+    np.subtract(a1 * b2, a2 * b1, out=out[..., 0])
+    np.subtract(a2 * b0, a0 * b2, out=out[..., 1])
+    np.subtract(a0 * b1, a1 * b0, out=out[..., 2])
+    return out
+
+
 def diagonal_distance(P: np.ndarray) -> np.ndarray:
     """``(f,)`` signed distance between the diagonals v0-v2 and v1-v3 (SPEC section 4), metres.
 
@@ -18,7 +34,7 @@ def diagonal_distance(P: np.ndarray) -> np.ndarray:
     a = P[:, 2] - P[:, 0]
     b = P[:, 3] - P[:, 1]
     w = P[:, 1] - P[:, 0]
-    n = np.cross(a, b)
+    n = cross(a, b)
     return np.einsum("ij,ij->i", n, w) / np.linalg.norm(n, axis=1)
 
 
@@ -27,13 +43,13 @@ def diagonal_distance_grad(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     a = P[:, 2] - P[:, 0]
     b = P[:, 3] - P[:, 1]
     w = P[:, 1] - P[:, 0]
-    n = np.cross(a, b)
+    n = cross(a, b)
     N = np.linalg.norm(n, axis=1)[:, None]
     nh = n / N
     s = np.einsum("ij,ij->i", n, w)[:, None]
     c = s[:, 0] / N[:, 0]
-    dc_da = np.cross(b, w) / N - s * np.cross(b, nh) / N**2
-    dc_db = np.cross(w, a) / N - s * np.cross(nh, a) / N**2
+    dc_da = cross(b, w) / N - s * cross(b, nh) / N**2
+    dc_db = cross(w, a) / N - s * cross(nh, a) / N**2
     dc_dw = nh
     G = np.empty_like(P)
     G[:, 0] = -dc_da - dc_dw
@@ -45,7 +61,7 @@ def diagonal_distance_grad(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def vector_area(P: np.ndarray) -> np.ndarray:
     """``(f, 3)``: half the cross product of the diagonals (area times unit normal for planar faces)."""
-    return 0.5 * np.cross(P[:, 2] - P[:, 0], P[:, 3] - P[:, 1])
+    return 0.5 * cross(P[:, 2] - P[:, 0], P[:, 3] - P[:, 1])
 
 
 def face_areas(P: np.ndarray) -> np.ndarray:

@@ -12,7 +12,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import apply_rigid, diagonal_distance, face_areas, face_orientation, kabsch
+from .geometry import (
+    apply_rigid,
+    cross,
+    diagonal_distance,
+    face_areas,
+    face_orientation,
+    kabsch,
+)
 from .mesh import QuadMesh
 
 # Faces of an element, outward, as vertex indices into its 8 vertices
@@ -31,8 +38,8 @@ def volumes(V: np.ndarray) -> np.ndarray:
     """
     F = V[:, HEXA_FACES]  # (N, 6, 4, 3)
     a, b, c, d = F[:, :, 0], F[:, :, 1], F[:, :, 2], F[:, :, 3]
-    t1 = np.einsum("nfi,nfi->nf", a, np.cross(b, c))
-    t2 = np.einsum("nfi,nfi->nf", a, np.cross(c, d))
+    t1 = np.einsum("nfi,nfi->nf", a, cross(b, c))
+    t2 = np.einsum("nfi,nfi->nf", a, cross(c, d))
     return (t1 + t2).sum(axis=1) / 6.0
 
 
@@ -40,7 +47,7 @@ def side_face_normals(V: np.ndarray) -> np.ndarray:
     """``(N, 4, 3)`` outward unit normals of the side faces (b_j, b_j+1, t_j+1, t_j)."""
     b, t = V[:, :4], V[:, 4:]
     b1, t1 = np.roll(b, -1, axis=1), np.roll(t, -1, axis=1)
-    n = np.cross(t1 - b, t - b1)
+    n = cross(t1 - b, t - b1)
     return n / np.linalg.norm(n, axis=2, keepdims=True)
 
 
@@ -65,16 +72,16 @@ def folded_solids(V: np.ndarray) -> np.ndarray:
     """
     F = V[:, HEXA_FACES]  # (N, 6, 4, 3)
     e = np.roll(F, -1, axis=2) - F  # edge j: v_j -> v_j+1
-    a = np.cross(F[:, :, 2] - F[:, :, 0], F[:, :, 3] - F[:, :, 1])  # 2 x vector area
-    turn = np.einsum("nfjc,nfc->nfj", np.cross(e, np.roll(e, -1, axis=2)), a)
+    a = cross(F[:, :, 2] - F[:, :, 0], F[:, :, 3] - F[:, :, 1])  # 2 x vector area
+    turn = np.einsum("nfjc,nfc->nfj", cross(e, np.roll(e, -1, axis=2)), a)
     scale = np.einsum("nfc,nfc->nf", a, a)[..., None]
     bow_tie = np.sum(turn <= 1e-9 * scale, axis=2) >= 2
     # the direction each face must face: -n (bottom), +n (top), and for side j the
     # outward in-plane normal of bottom edge j, t_j x n (bevels stay below 90 degrees)
     b = V[:, :4]
-    n = np.cross(b[:, 2] - b[:, 0], b[:, 3] - b[:, 1])
+    n = cross(b[:, 2] - b[:, 0], b[:, 3] - b[:, 1])
     t = np.roll(b, -1, axis=1) - b
-    want = np.concatenate([-n[:, None], n[:, None], np.cross(t, n[:, None, :])], axis=1)
+    want = np.concatenate([-n[:, None], n[:, None], cross(t, n[:, None, :])], axis=1)
     inside_out = np.einsum("nfc,nfc->nf", a, want) <= 0
     return np.any(bow_tie | inside_out, axis=1)
 
@@ -93,7 +100,7 @@ def contact_angles(V: np.ndarray, pairs: np.ndarray) -> np.ndarray:
     sb = s[pairs[:, 2], pairs[:, 3]]
     cos = np.clip(-np.einsum("ij,ij->i", sa, sb), -1.0, 1.0)
     # arccos loses precision near 0: use the cross product's length as well
-    sin = np.linalg.norm(np.cross(sa, -sb), axis=1)
+    sin = np.linalg.norm(cross(sa, -sb), axis=1)
     return np.arctan2(sin, cos)
 
 

@@ -56,7 +56,7 @@ import scipy.sparse as sp
 
 from .clustering import Assignment
 from .elements import BevelMode
-from .geometry import diagonal_distance_grad
+from .geometry import cross, diagonal_distance_grad
 from .lsq import levenberg_marquardt
 from .mesh import QuadMesh, VertexTag
 from .metrics import contacts
@@ -191,7 +191,7 @@ def _unit_normal_pullback(A, B, u, g_n):
     un = np.linalg.norm(u, axis=-1, keepdims=True)
     n = u / un
     g_u = (g_n - np.sum(g_n * n, axis=-1, keepdims=True) * n) / un
-    return np.cross(B, g_u), np.cross(g_u, A)
+    return cross(B, g_u), cross(g_u, A)
 
 
 @dataclass
@@ -453,11 +453,11 @@ class CongruenceProblem:
         c, c_grad = diagonal_distance_grad(Q)
         rc = c - self._set_means(c, self.cmean0)[lab]
         D0, D1 = Q[:, 2] - Q[:, 0], Q[:, 3] - Q[:, 1]
-        Av = 0.5 * np.cross(D0, D1)
+        Av = 0.5 * cross(D0, D1)
         area = np.linalg.norm(Av, axis=1)
         nA = Av / area[:, None]
-        gD0 = 0.5 * np.cross(D1, nA)
-        gD1 = 0.5 * np.cross(nA, D0)
+        gD0 = 0.5 * cross(D1, nA)
+        gD1 = 0.5 * cross(nA, D0)
         area_grad = np.zeros((len(F), 4, 3))
         area_grad[:, 2] += gD0
         area_grad[:, 0] -= gD0
@@ -821,7 +821,7 @@ def _fold(p: CongruenceProblem, x: np.ndarray, C: np.ndarray, with_grad: bool = 
     Fa, Fb = x[fa], x[fb]
     Aa, Ba = Fa[:, 2] - Fa[:, 0], Fa[:, 3] - Fa[:, 1]
     Ab, Bb = Fb[:, 2] - Fb[:, 0], Fb[:, 3] - Fb[:, 1]
-    ua, ub = np.cross(Aa, Ba), np.cross(Ab, Bb)
+    ua, ub = cross(Aa, Ba), cross(Ab, Bb)
     na = ua / np.linalg.norm(ua, axis=1, keepdims=True)
     nb = ub / np.linalg.norm(ub, axis=1, keepdims=True)
     rows = np.arange(len(pa))
@@ -831,16 +831,16 @@ def _fold(p: CongruenceProblem, x: np.ndarray, C: np.ndarray, with_grad: bool = 
     el = np.linalg.norm(e, axis=1, keepdims=True)
     t = e / el
     a = np.einsum("ij,ij->i", na, nb)
-    b = np.einsum("ij,ij->i", na, np.cross(nb, t))
+    b = np.einsum("ij,ij->i", na, cross(nb, t))
     phi = np.arctan2(b, a)
     if not with_grad:
         return (phi,)
     den = a * a + b * b
     da = (-b / den)[:, None]
     db = (a / den)[:, None]
-    g_na = da * nb + db * np.cross(nb, t)
-    g_nb = da * na + db * np.cross(t, na)
-    g_t = db * np.cross(na, nb)
+    g_na = da * nb + db * cross(nb, t)
+    g_nb = da * na + db * cross(t, na)
+    g_t = db * cross(na, nb)
     g_e = (g_t - np.sum(g_t * t, axis=1, keepdims=True) * t) / el
     gA, gB = _unit_normal_pullback(Aa, Ba, ua, g_na)
     hA, hB = _unit_normal_pullback(Ab, Bb, ub, g_nb)

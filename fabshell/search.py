@@ -68,18 +68,21 @@ class SearchRecord:
     note: str
     optimizer_worst: dict = field(default_factory=dict)
     at_s: float = float("nan")  # wall clock since the search began, when the attempt ended
-    measured_binding: str | None = None  # the reported tolerance missed by the most
+    # the reported tolerance missed by the most: measured, or, for an attempt
+    # given up and not measured, by the optimizer's last point in units of the
+    # reported tolerances
+    missed_most: str | None = None
 
     @property
     def binding(self) -> str | None:
-        """What failed an infeasible attempt: the reported tolerance its measured
-        metrics missed by the most (value / tolerance), else — every one met —
-        the internal target the optimizer missed by the most (the collapse guard,
-        say); None for a kept attempt."""
+        """What failed an infeasible attempt: the reported tolerance it missed by the
+        most (``missed_most``), else — every one met — the internal target the
+        optimizer missed by the most (the collapse guard, say); None for a kept
+        attempt."""
         if self.feasible:
             return None
-        if self.measured_binding is not None:
-            return self.measured_binding
+        if self.missed_most is not None:
+            return self.missed_most
         bad = {k: v for k, v in self.optimizer_worst.items() if v > 1.0}
         return max(bad, key=bad.get) if bad else None
 
@@ -503,7 +506,28 @@ class MergeSearch:
             prob, z0, None if self.progress is None else (lambda m: self.progress(prefix + m))
         )
         if res.gave_up:
-            note += f" ({res.gave_up})"
+            # Given up: every point the least squares reached missed a reported
+            # tolerance by more than the schedule allows, so the attempt is
+            # infeasible without building and measuring its solids (a measure
+            # was half the time of an attempt given up after 3 steps, c2-768);
+            # of 532 given-up attempts measured in the seventh round none was
+            # kept, the minimax bevels included.
+            limits = dict(self.opt.give_up_limits)
+            over = {b: res.worst[b] / lim for b, lim in limits.items() if b in res.worst}
+            self.records.append(
+                SearchRecord(
+                    a.k,
+                    False,
+                    {},
+                    time.perf_counter() - t,
+                    len(pairs),
+                    note + f" ({res.gave_up}; not measured)",
+                    {key: float(v) for key, v in res.worst.items()},
+                    time.perf_counter() - self.t0,
+                    max(over, key=over.get) if over else None,
+                )
+            )
+            return None, None, (prob, res, a)
         bevels = res.bevels
         try:
             metrics, bevels = self.measure_unfolded(prob, res.vertices, a, bevels)

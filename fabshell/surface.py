@@ -104,6 +104,26 @@ class HeightSurface:
         hy = np.einsum("ma,mab,mb->m", S, P[i, j], dT)
         return h, hx, hy
 
+    def height_derivatives(self, uv: np.ndarray) -> tuple[np.ndarray, ...]:
+        """``h, h_x, h_y, h_xx, h_xy, h_yy`` at ``uv (m, 2)`` (clamped), each ``(m,)``."""
+        bx, by, P = self._patches
+        x0, x1, y0, y1 = self.domain
+        u = np.clip(uv[:, 0], x0, x1)
+        v = np.clip(uv[:, 1], y0, y1)
+        i = np.clip(np.searchsorted(bx, u, "right") - 1, 0, len(bx) - 2)
+        j = np.clip(np.searchsorted(by, v, "right") - 1, 0, len(by) - 2)
+        s, t = u - bx[i], v - by[j]
+        one, zero = np.ones_like(s), np.zeros_like(s)
+        # rows: the power basis in s (resp. t), its first and second derivatives
+        S = np.stack(
+            [one, s, s * s, s * s * s, zero, one, 2 * s, 3 * s * s, zero, zero, 2 * one, 6 * s], 1
+        ).reshape(-1, 3, 4)
+        T = np.stack(
+            [one, t, t * t, t * t * t, zero, one, 2 * t, 3 * t * t, zero, zero, 2 * one, 6 * t], 1
+        ).reshape(-1, 3, 4)
+        D = np.einsum("mia,mab,mjb->mij", S, P[i, j], T)  # D[i, j] = d^(i+j) h / ds^i dt^j
+        return D[:, 0, 0], D[:, 1, 0], D[:, 0, 1], D[:, 2, 0], D[:, 1, 1], D[:, 0, 2]
+
     def normals(self, uv: np.ndarray) -> np.ndarray:
         """``(m, 3)`` unit upward normals."""
         _, hx, hy = self.height_and_gradient(uv)
@@ -115,9 +135,14 @@ class HeightSurface:
     ) -> tuple[np.ndarray, np.ndarray]:
         """Closest surface points to ``P (m, 3)``: ``(foot points (m, 3), uv (m, 2))``.
 
-        Gauss-Newton on ``|S(u, v) - p|^2`` from ``(u, v) = (x, y)`` (or ``start``),
-        clamped to the domain; converges to round-off in a few steps on
-        shell-like surfaces.
+        Newton on ``|S(u, v) - p|^2`` from ``(u, v) = (x, y)`` (or ``start``),
+        clamped to the domain, with ``S = (u, v, h(u, v))``: the Gauss-Newton
+        matrix ``J^T J`` plus the curvature term ``(h - p_z) * hess(h)``, which
+        makes the convergence quadratic for points off the surface (Gauss-Newton
+        alone converges linearly there, at a rate of about distance times
+        curvature: 6-8 steps for the optimizer's queries on c2-768 against 3-4).
+        Where that matrix is not safely positive definite (points far off a
+        strongly curved surface) the step is the Gauss-Newton one.
         """
         x0, x1, y0, y1 = self.domain
         src = P[:, :2] if start is None else start
@@ -129,12 +154,16 @@ class HeightSurface:
             if not len(act):
                 break
             q, Pa = uv[act], P[act]
-            ha, hx, hy = self.height_and_gradient(q)
+            ha, hx, hy, hxx, hxy, hyy = self.height_derivatives(q)
             r0, r1, r2 = q[:, 0] - Pa[:, 0], q[:, 1] - Pa[:, 1], ha - Pa[:, 2]
-            # J = [[1, 0], [0, 1], [hx, hy]];  (J^T J) d = -J^T r
+            # J = [[1, 0], [0, 1], [hx, hy]];  (J^T J + r_z hess h) d = -J^T r
             a, b, c = 1 + hx * hx, hx * hy, 1 + hy * hy
+            an, bn, cn = a + r2 * hxx, b + r2 * hxy, c + r2 * hyy
+            det, detn = a * c - b * b, an * cn - bn * bn
+            newton = (an > 0) & (detn > 0.25 * det)
+            a, b, c = np.where(newton, an, a), np.where(newton, bn, b), np.where(newton, cn, c)
+            det = np.where(newton, detn, det)
             g0, g1 = r0 + hx * r2, r1 + hy * r2
-            det = a * c - b * b
             d = np.column_stack([-(c * g0 - b * g1) / det, -(a * g1 - b * g0) / det])
             uv[act] = np.clip(q + d, lo, hi)
             act = act[np.abs(d).max(axis=1) >= step_tol]

@@ -98,7 +98,13 @@ def test_a_merge_is_kept_on_the_measured_tolerances_not_the_internal_targets():
     }
     r = _search(1).run()
     assert len(r.records) > 10
+    give_up = dict(s.opt.give_up_limits)
     for rec in r.records[1:]:
+        if "not measured" in rec.note:  # given up: the optimizer's point, far outside
+            assert not rec.feasible and rec.metrics == {} and "gave up" in rec.note
+            over = {b: rec.optimizer_worst[b] / lim for b, lim in give_up.items()}
+            assert max(over.values()) > 1.0 and rec.binding == max(over, key=over.get)
+            continue
         within = all(rec.metrics[name] <= tol for name, tol in limits.items())
         guard = rec.optimizer_worst.get("area", 0.0) <= 1.0
         if rec.feasible:
@@ -167,13 +173,19 @@ def test_an_attempt_far_from_every_tolerance_is_given_up_after_three_steps():
     # a batch is optimized to the end (its split needs the final violations)
     _, _, (_, res_batch, _) = s.attempt(st, everything, "test")
     assert res_batch.gave_up is None and res_batch.lm_iterations > 3
-    new, m, (_, res, _) = s.attempt(st, everything, "test", give_up=True)
+    new, m, (_, res, a) = s.attempt(st, everything, "test", give_up=True)
     assert new is None and res.gave_up and res.lm_iterations == 3
-    assert "gave up after 3 steps" in s.records[-1].note
+    # given up: infeasible without a measure of its solids, and recorded so
+    rec = s.records[-1]
+    assert m is None and rec.metrics == {} and not rec.feasible
+    assert "gave up after 3 steps" in rec.note and "not measured" in rec.note
     # the point it stopped at is that far from a tolerance: some block beyond 4 times
     assert any(res.worst[b] > 4.0 * lim for b, lim in limits.items())
-    # and the independent measure agrees: some reported tolerance missed
-    assert m is None or not m.feasible
+    over = {b: res.worst[b] / lim for b, lim in limits.items()}
+    assert rec.binding == max(over, key=over.get)
+    # and the independent measure of that point agrees: some reported tolerance missed
+    m_given_up, _ = s.measure(res.vertices, a, res.bevels)
+    assert not m_given_up.feasible
     s.opt = replace(s.opt, give_up_schedule=())
     new_full, m_full, (_, res_full, _) = s.attempt(st, everything, "test", give_up=True)
     assert res_full.gave_up is None and res_full.lm_iterations > 3

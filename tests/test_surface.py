@@ -25,6 +25,12 @@ def test_height_and_gradient_match_scipy(design, rng):
     assert np.abs(h - S.height(uv)).max() < 1e-12 * scale
     assert np.abs(hx - S.height(uv, (1, 0))).max() < 1e-10 * scale
     assert np.abs(hy - S.height(uv, (0, 1))).max() < 1e-10 * scale
+    # the second derivatives of the Newton projection, and the same h and gradient
+    d = S.height_derivatives(uv)
+    for got, nu, tol in zip(
+        d, [(0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2)], [1e-12] + [1e-10] * 5, strict=True
+    ):
+        assert np.abs(got - S.height(uv, nu)).max() < tol * scale
 
 
 def test_surface_foot_points_are_closest(design, rng):
@@ -38,6 +44,10 @@ def test_surface_foot_points_are_closest(design, rng):
     n = S.normals(uv)
     tangential = r - np.einsum("ij,ij->i", r, n)[:, None] * n
     assert np.abs(tangential).max() < 1e-9
+    # Newton converges quadratically from the points' own (x, y): four steps
+    # reach it (Gauss-Newton, linear at these distances, is 1e-6 m off after four)
+    _, uv4 = S.closest_points(P, iterations=4)
+    assert np.abs(uv4 - uv).max() < 1e-9
     d = np.linalg.norm(r, axis=1)
     for du in np.linspace(-0.05, 0.05, 5):
         for dv in np.linspace(-0.05, 0.05, 5):
