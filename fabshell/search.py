@@ -872,8 +872,10 @@ class MergeSearch:
                         f"{self.reach} nearest",
                     )
                     continue
-                todo = [self._with_mirror(st, c) for c in todo[: self.workers]]
-                new = self._attempt_each(st, todo, f"final pass ({self.reach} nearest)")
+                stop = self.deadline
+                if switch is not None and st.k > switch[1]:
+                    stop = min(stop, max(switch[0], now))
+                new = self._attempt_stream(st, todo, f"final pass ({self.reach} nearest)", stop)
                 if new is None:
                     continue
                 st, verifying, streak, batch = new, False, 0, 2
@@ -911,15 +913,20 @@ class MergeSearch:
     max_tries = 3
     max_streak = 12
     verify_neighbors = 2
-    # A single merge's attempt is given up when, after 3 least-squares steps,
-    # every point so far missed some reported tolerance more than 4 times, after
-    # 6 steps more than 2, after 9 more than 1.6.  The first stage was read off
-    # whole searches of c2-768, c1-768, c1-912 and c2-3072 (sixth round), the
-    # later two off the trajectories of 594 single-merge attempts of the same
-    # cases (seventh round, docs/optimizer.md): none of the 49 kept attempts had
-    # been that far (the nearest 1.25 times inside a limit), and the two later
-    # stages cut 6-14 % of the time of the single-merge attempts.
-    give_up_schedule = ((3, 4.0), (6, 2.0), (9, 1.6))
+    # A single merge's attempt is given up when, after 2 least-squares steps,
+    # every point so far missed some reported tolerance more than 6 times, after
+    # 3 steps more than 4, after 6 more than 2, after 9 more than 1.6.  The
+    # 3-step stage was read off whole searches of c2-768, c1-768, c1-912 and
+    # c2-3072 (sixth round), the 6- and 9-step stages off the trajectories of
+    # 594 single-merge attempts of the same cases (seventh round,
+    # docs/optimizer.md): none of the 49 kept attempts had been that far (the
+    # nearest 1.25 times inside a limit), and those two stages cut 6-14 % of
+    # the time of the single-merge attempts.  The 2-step stage (ninth round):
+    # of the 66 kept attempts among 1,013 trajectories, none had missed more
+    # than 2.76 times after 2 steps (2.2 times inside 6); in the ninth round's
+    # c2-768 final passes four in five attempts gave up after 3 steps, most of
+    # them beyond 6 times (docs/optimizer.md).
+    give_up_schedule = ((2, 6.0), (3, 4.0), (6, 2.0), (9, 1.6))
 
     def _final_pass_order(self, st: SearchState, cands: list) -> list:
         """The final pass's order of its candidate merges: those never tried alone
@@ -998,7 +1005,64 @@ class MergeSearch:
             call(self.progress, f"k search: k = {winner.k} feasible")
         return winner
 
-    def _parallel(self, st: SearchState, groups: list, note: str) -> list:
+    def _attempt_stream(
+        self, st: SearchState, cands: list, note: str, stop: float
+    ) -> SearchState | None:
+        """Try each candidate merge (with its mirror image) alone from ``st``, in order,
+        until one is feasible or the clock passes ``stop``; returns that state or None.
+
+        The final pass: in the worker processes, a few attempts ahead of the one
+        whose result is read next, so that a worker that finishes starts the
+        next attempt at once (two at a time with a wait for the slower of each
+        two left the cores idle a third of the time on c2-768).  Deterministic
+        all the same: results are read in order, the first feasible one wins,
+        the failures before it are marked failed, and the attempts after it
+        are dropped unread (they would be tried again from the new geometry)."""
+        if self.workers <= 1:
+            for c in cands:
+                if time.perf_counter() > stop:
+                    break
+                new = self._attempt_each(st, [self._with_mirror(st, c)], note)
+                if new is not None:
+                    return new
+            return None
+        from collections import deque
+
+        pool = self._worker_pool()
+        call(self.progress, f"k search: k = {st.k}, {len(cands)} single merges, {note}")
+        todo = iter(cands)
+        pending: deque = deque()
+        ahead = 3 * self.workers
+
+        def submit() -> None:
+            while len(pending) < ahead and time.perf_counter() <= stop:
+                c = next(todo, None)
+                if c is None:
+                    return
+                grp = self._with_mirror(st, c)
+                pending.append((grp, pool.submit(_attempt_in_worker, st, grp, note)))
+
+        submit()
+        winner = None
+        while pending:
+            grp, future = pending.popleft()
+            new, rec = future.result()
+            self.records.append(rec)
+            self.missed_by[self._pair_key(st, grp[0])] = self._missed(new, rec)
+            if new is not None:
+                winner = new
+                break
+            self._fail(st, grp[0])
+            submit()
+        for _, future in pending:  # not read: cancelled, or left to finish unread
+            future.cancel()
+        if winner is not None:
+            self.version += 1
+            call(self.progress, f"k search: k = {winner.k} feasible")
+        return winner
+
+    def _worker_pool(self):
+        """The worker processes (forked on first use: they inherit this search)."""
         global _WORKER_SEARCH
         if self._pool is None:
             import multiprocessing as mp
@@ -1006,6 +1070,10 @@ class MergeSearch:
 
             _WORKER_SEARCH = self
             self._pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("fork"))
+        return self._pool
+
+    def _parallel(self, st: SearchState, groups: list, note: str) -> list:
+        self._worker_pool()
         n = len(groups)
         call(self.progress, f"k search: k = {st.k}, {n} single merges side by side")
         futures = [

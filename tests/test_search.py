@@ -32,6 +32,44 @@ def test_side_by_side_search_is_deterministic_and_feasible():
     )
 
 
+def test_final_pass_stream_reads_results_in_order():
+    """The final pass runs its attempts a few ahead in the workers and reads them in
+    order: the first feasible merge wins, every failure before it is on record and
+    marked failed, nothing after it is read; the winner is the one a single
+    process trying them one by one keeps."""
+    s2, s1 = _search(2), _search(1)
+    for s in (s1, s2):
+        s.deadline = float("inf")
+        s.failed, s.tries, s.missed_by, s.version = {}, {}, {}, 0
+    st = s1.initial_state()
+    cands = s1.candidates(st, {}, st.k - 1)
+    near = s1.candidates(st, {}, 2)[0]
+    far = [c for c in cands[::-1] if s1._pair_key(st, c) != s1._pair_key(st, near)][:5]
+    order = far + [near] + far[:2]  # five that fail, the one that works, two more
+    try:
+        n0 = len(s2.records)
+        won = s2._attempt_stream(st, order, "test", float("inf"))
+    finally:
+        s2._pool.shutdown()
+        s2._pool = None
+    recs = s2.records[n0:]
+    assert [r.feasible for r in recs] == [False] * 5 + [True]
+    assert all(s2.failed[s2._pair_key(st, c)] == 0 for c in far)
+    assert s2.version == 1 and s2._pair_key(st, near) not in s2.failed
+    alone = None
+    for c in order:
+        alone = s1._attempt_each(st, [s1._with_mirror(st, c)], "test")
+        if alone is not None:
+            break
+    np.testing.assert_array_equal(won.orbit_label, alone.orbit_label)
+    np.testing.assert_allclose(won.x, alone.x, atol=1e-9)
+    # past the stop time nothing is started
+    n1 = len(s2.records)
+    assert s2._attempt_stream(st, order, "test", 0.0) is None and len(s2.records) == n1
+    s2._pool.shutdown()
+    s2._pool = None
+
+
 def test_one_worker_has_no_pool():
     s = _search(1)
     r = s.run()
@@ -141,10 +179,10 @@ def test_bevels_that_miss_only_facing_are_replaced_by_the_minimax_bevels():
     assert not s._bevels_may_rescue(m_bad, dict(res.worst) | {"area": 1.5})
 
 
-def test_an_attempt_far_from_every_tolerance_is_given_up_after_three_steps():
+def test_an_attempt_far_from_every_tolerance_is_given_up_early():
     """Merging every candidate pair of c2-48 at once (12 sets to 6) stays far outside
     the tolerances: asked to give up (as single merges are), the attempt gives up
-    after three least-squares steps and says why; the same attempt optimized to
+    after two or three least-squares steps and says why; the same attempt optimized to
     the end (as batches are) still fails its measure, so giving up lost nothing.
     A merge that works is not given up."""
     from dataclasses import replace
@@ -166,7 +204,8 @@ def test_an_attempt_far_from_every_tolerance_is_given_up_after_three_steps():
     assert limits.keys() == internal.keys()
     for name, (target, reported) in internal.items():
         assert np.isclose(limits[name] * target, reported)
-    assert s.opt.give_up_schedule[0] == (3, 4.0)
+    schedule = dict(s.opt.give_up_schedule)
+    assert schedule == {2: 6.0, 3: 4.0, 6: 2.0, 9: 1.6}
     st = s.initial_state()
     groups = s._disjoint_groups(st, s.candidates(st, {}), 6)
     everything = sum(groups, [])
@@ -174,13 +213,15 @@ def test_an_attempt_far_from_every_tolerance_is_given_up_after_three_steps():
     _, _, (_, res_batch, _) = s.attempt(st, everything, "test")
     assert res_batch.gave_up is None and res_batch.lm_iterations > 3
     new, m, (_, res, a) = s.attempt(st, everything, "test", give_up=True)
-    assert new is None and res.gave_up and res.lm_iterations == 3
+    steps = res.lm_iterations
+    assert new is None and res.gave_up and steps in (2, 3)
     # given up: infeasible without a measure of its solids, and recorded so
     rec = s.records[-1]
     assert m is None and rec.metrics == {} and not rec.feasible
-    assert "gave up after 3 steps" in rec.note and "not measured" in rec.note
-    # the point it stopped at is that far from a tolerance: some block beyond 4 times
-    assert any(res.worst[b] > 4.0 * lim for b, lim in limits.items())
+    assert f"gave up after {steps} steps" in rec.note and "not measured" in rec.note
+    # the point it stopped at is that far from a tolerance: some block beyond
+    # the stage's multiple of it
+    assert any(res.worst[b] > schedule[steps] * lim for b, lim in limits.items())
     over = {b: res.worst[b] / lim for b, lim in limits.items()}
     assert rec.binding == max(over, key=over.get)
     # and the independent measure of that point agrees: some reported tolerance missed
