@@ -193,6 +193,7 @@ def _attempt_in_worker(st: SearchState, pairs, note: str):
     s = _WORKER_SEARCH
     s.progress = None  # only the parent reports progress
     s.records = []
+    s.restore_projection_starts()
     new, _, _ = s.attempt(st, pairs, note, give_up=True)
     return new, s.records[-1]
 
@@ -243,6 +244,8 @@ class MergeSearch:
         self.records: list[SearchRecord] = []
         self.workers = params.search_workers
         self._pool = None
+        self._fork_starts = ({}, None)  # projection warm starts at the workers' fork
+        self._ahead: dict = {}  # group -> (state, future): attempts run ahead (_run_ahead)
         self._orbit_sets_of = None  # (orbit labels, orbits of each set) of the last state
         self.reach = self.verify_neighbors  # nearest sets per set in the final pass (widens)
         self.t0 = time.perf_counter()
@@ -1069,8 +1072,24 @@ class MergeSearch:
             from concurrent.futures import ProcessPoolExecutor
 
             _WORKER_SEARCH = self
+            self._fork_starts = (
+                {key: dict(c) for key, c in self.design._cache.items()},
+                self._centroid_uv,
+            )
             self._pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("fork"))
         return self._pool
+
+    def restore_projection_starts(self) -> None:
+        """In a worker: the closest-point queries' warm starts as they were when the
+        workers were forked.  An attempt's last bits depend on where its
+        projections start (the iterations converge to round-off from anywhere
+        near); which worker runs which attempt depends on the clock, so each
+        starts from the same state, and a search gives the same vertices to the
+        last bit every time."""
+        cache, centroid_uv = self._fork_starts
+        self.design._cache.clear()
+        self.design._cache.update({key: dict(c) for key, c in cache.items()})
+        self._centroid_uv = centroid_uv
 
     def _parallel(self, st: SearchState, groups: list, note: str) -> list:
         self._worker_pool()
@@ -1085,11 +1104,32 @@ class MergeSearch:
     def _try_groups(self, st: SearchState, groups: list, note: str):
         """Merge ``groups`` (each a pair and its mirror image); on failure drop the groups
         with violations, else bisect.  Returns ``(state, accepted, failed)`` counts."""
+        try:
+            return self._try_groups_from(st, groups, note)
+        finally:
+            for *_, future in self._ahead.values():  # not needed: dropped unread
+                future.cancel()
+            self._ahead = {}
+
+    def _try_groups_from(self, st: SearchState, groups: list, note: str):
         groups = self._resolve_groups(st, groups)
         if not groups or time.perf_counter() > self.deadline:
             return st, 0, 0
         flat = [g for grp in groups for g in grp]
-        new, _, info = self.attempt(st, flat, note, give_up=len(groups) == 1)
+        ahead = self._ahead_of(st, groups[0]) if len(groups) == 1 else None
+        if ahead is not None:
+            # tried alone in a worker while the batch it came from was optimized
+            ahead_note, future = ahead
+            new, rec = future.result()
+            rec = replace(rec, note=rec.note.replace(ahead_note, note + ", run ahead", 1))
+            self.records.append(rec)
+        else:
+            if len(groups) in (2, 3) and self.workers > 1:
+                h = len(groups) // 2
+                for half in (groups[:h], groups[h:]):
+                    if len(half) == 1:
+                        self._run_ahead(st, half[0], note)
+            new, _, info = self.attempt(st, flat, note, give_up=len(groups) == 1)
         if new is not None:
             self.version += 1
             call(self.progress, f"k search: k = {new.k} feasible")
@@ -1107,14 +1147,35 @@ class MergeSearch:
         ]
         if 0 < len(bad) < len(groups):
             keep = [g for i, g in enumerate(groups) if i not in bad]
-            st2, ok, nf = self._try_groups(st, keep, note + ", without the violated sets")
+            st2, ok, nf = self._try_groups_from(st, keep, note + ", without the violated sets")
             for i in bad:  # try them again once on the new geometry
                 self._fail(st, groups[i][0])
             return st2, ok, nf + len(bad)
         h = len(groups) // 2
-        st1, ok1, f1 = self._try_groups(st, groups[:h], note + ", first half")
-        st2, ok2, f2 = self._try_groups(st1, groups[h:], note + ", second half")
+        st1, ok1, f1 = self._try_groups_from(st, groups[:h], note + ", first half")
+        st2, ok2, f2 = self._try_groups_from(st1, groups[h:], note + ", second half")
         return st2, ok1 + ok2, f1 + f2
+
+    def _run_ahead(self, st: SearchState, group: list, note: str) -> None:
+        """Start the attempt of ``group`` alone from ``st`` in a worker, ahead of need.
+
+        A failed batch of two or three groups goes on with one of them alone
+        from the same geometry (the half of a bisection, or the one without
+        violations), which the parent would otherwise optimize after the
+        batch while the workers wait.  The same attempt, so the same path:
+        :meth:`_try_groups_from` reads it where it would have made it, and
+        drops it unread where the path goes elsewhere."""
+        key = repr(group)
+        if key not in self._ahead:
+            ahead_note = f"{note}, one group alone"
+            future = self._worker_pool().submit(_attempt_in_worker, st, group, ahead_note)
+            self._ahead[key] = (st, ahead_note, future)
+
+    def _ahead_of(self, st: SearchState, group: list):
+        """``(note, future)`` of the attempt of ``group`` alone from this very ``st``
+        run ahead, or None."""
+        entry = self._ahead.get(repr(group))
+        return entry[1:] if entry is not None and entry[0] is st else None
 
     def _with_mirror(self, st: SearchState, c) -> list:
         """The pair ``c`` and, keeping the shell mirror-symmetric, its mirror image."""

@@ -70,6 +70,46 @@ def test_final_pass_stream_reads_results_in_order():
     s2._pool = None
 
 
+def test_a_failed_small_batch_reads_its_groups_run_ahead():
+    """A failed batch of two groups goes on with one of them alone from the same
+    geometry; with workers, both were started alone while the batch was optimized,
+    and the one the split needs is read instead of optimized again: the same
+    attempts, outcomes and state as one process making them in turn."""
+    out = {}
+    for workers in (1, 2):
+        s = _search(workers)
+        s.deadline = float("inf")
+        s.failed, s.tries, s.missed_by, s.version = {}, {}, {}, 0
+        st = s.initial_state()
+        # the nearest pair (it works alone) and the least alike (it fails)
+        order = [s.candidates(st, {}, 2)[0]] + s.candidates(st, {}, st.k - 1)[::-1]
+        groups = s._disjoint_groups(st, order, 2)
+        assert len(groups) == 2
+        n0 = len(s.records)
+        try:
+            new, ok, bad = s._try_groups(st, groups, "test")
+        finally:
+            if s._pool is not None:
+                s._pool.shutdown()
+                s._pool = None
+        recs = s.records[n0:]
+        assert s._ahead == {}
+        out[workers] = (new, ok, bad, recs)
+    (new1, ok1, bad1, recs1), (new2, ok2, bad2, recs2) = out[1], out[2]
+    assert (ok1, bad1) == (ok2, bad2) and ok1 >= 1 and bad1 >= 1
+    assert [(r.k, r.feasible, r.merges) for r in recs1] == [
+        (r.k, r.feasible, r.merges) for r in recs2
+    ]
+    assert len(recs2) >= 2 and not recs2[0].feasible  # the batch failed, then the split
+    # the notes say where each attempt stands in the split, as one process's do
+    assert any(", run ahead" in r.note for r in recs2)
+    assert [r.note.split(" (")[0] for r in recs1] == [
+        r.note.split(" (")[0].replace(", run ahead", "") for r in recs2
+    ]
+    np.testing.assert_array_equal(new1.orbit_label, new2.orbit_label)
+    np.testing.assert_allclose(new1.x, new2.x, atol=1e-9)
+
+
 def test_one_worker_has_no_pool():
     s = _search(1)
     r = s.run()
