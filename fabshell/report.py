@@ -86,10 +86,16 @@ SEARCH_METRICS = [
 ]
 
 
+def _measured(rec: dict) -> bool:
+    """Whether a search record has measured metrics (not: given up early, or
+    degenerate elements, which record only the optimizer's values)."""
+    return bool(rec.get("metrics")) and "volume_spread" in rec["metrics"]
+
+
 def plot_search_curves(man: dict, path: Path) -> None:
     plt = _plt()
     fig, axes = plt.subplots(2, 2, figsize=(11.0, 8.0), dpi=DPI)
-    recs = [r for r in man["search"] if r.get("metrics") and "volume_spread" in r["metrics"]]
+    recs = [r for r in man["search"] if _measured(r)]
     for ax, (key, label, unit) in zip(axes.ravel(), SEARCH_METRICS, strict=True):
         for feas, colour, name in (
             (True, "tab:green", "all tolerances met"),
@@ -113,7 +119,11 @@ def plot_search_curves(man: dict, path: Path) -> None:
             ax.set_yscale("log")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
-    fig.suptitle(f"{man['case']}: every k the search tried")
+    unmeasured = len(man["search"]) - len(recs)
+    fig.suptitle(
+        f"{man['case']}: every k the search tried"
+        + (f" ({unmeasured} attempts not measured, not shown)" if unmeasured else "")
+    )
     _save(plt, fig, path)
 
 
@@ -283,7 +293,9 @@ def summary_markdown(man: dict, images: list[str]) -> str:
             if man["feasible"]
             else f"- What failed: {binding_tolerance(man)}."
         ),
-        f"- {len(man['search'])} attempts recorded (see `search_curves.png`).",
+        f"- {len(man['search'])} attempts recorded (see `search_curves.png`; "
+        f"{sum(not _measured(r) for r in man['search'])} of them not measured — given up "
+        "early, or with degenerate elements — and not plotted).",
         "",
         "## Molds and production batches",
         "",

@@ -68,6 +68,15 @@ def test_summary_tells_what_the_manifest_says(c2_48_package):
     assert sum(c["count"] for c in man["clusters"]) == man["N"]
     assert "The tolerance that kept k from being lower:" in text
     assert "not determined" not in text  # the c2-48 search does record failures below k_min
+    # how many attempts the curves leave out: those without measured metrics
+    search = man["search"]
+    unmeasured = sum("volume_spread" not in (r.get("metrics") or {}) for r in search)
+    assert f"- {len(search)} attempts recorded (see `search_curves.png`; {unmeasured} of" in text
+    assert all(
+        "not measured" in r["note"] or "degenerate" in r["note"]
+        for r in search
+        if "volume_spread" not in (r.get("metrics") or {})
+    )
     for stage in man["timings_s"]:
         assert f"| {stage} |" in text
     for img in IMAGES:
