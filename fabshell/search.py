@@ -367,7 +367,11 @@ class MergeSearch:
             **kw,
         )
 
-    def _record(self, k, feasible, metrics: Metrics | None, t, merges, note, worst=None):
+    def _record(
+        self, k, feasible, metrics: Metrics | None, t, merges, note, worst=None, missed_most=None
+    ):
+        """Append an attempt's record; ``missed_most`` only without ``metrics``
+        (an attempt not measured), else the measured metric missed by the most."""
         self.records.append(
             SearchRecord(
                 int(k),
@@ -378,7 +382,7 @@ class MergeSearch:
                 note,
                 {key: float(v) for key, v in (worst or {}).items()},
                 time.perf_counter() - self.t0,
-                metrics.most_missed() if metrics else None,
+                metrics.most_missed() if metrics else missed_most,
             )
         )
 
@@ -517,18 +521,15 @@ class MergeSearch:
             # kept, the minimax bevels included.
             limits = dict(self.opt.give_up_limits)
             over = {b: res.worst[b] / lim for b, lim in limits.items() if b in res.worst}
-            self.records.append(
-                SearchRecord(
-                    a.k,
-                    False,
-                    {},
-                    time.perf_counter() - t,
-                    len(pairs),
-                    note + f" ({res.gave_up}; not measured)",
-                    {key: float(v) for key, v in res.worst.items()},
-                    time.perf_counter() - self.t0,
-                    max(over, key=over.get) if over else None,
-                )
+            self._record(
+                a.k,
+                False,
+                None,
+                time.perf_counter() - t,
+                len(pairs),
+                note + f" ({res.gave_up}; not measured)",
+                res.worst,
+                max(over, key=over.get) if over else None,
             )
             return None, None, (prob, res, a)
         bevels = res.bevels
@@ -876,8 +877,8 @@ class MergeSearch:
                     )
                     continue
                 stop = self.deadline
-                if switch is not None and st.k > switch[1]:
-                    stop = min(stop, max(switch[0], now))
+                if switch is not None and st.k > switch[1]:  # not yet switch[0] (loop top)
+                    stop = min(stop, switch[0])
                 new = self._attempt_stream(st, todo, f"final pass ({self.reach} nearest)", stop)
                 if new is None:
                     continue

@@ -84,35 +84,35 @@ class HeightSurface:
         P = np.einsum("iap,ijab,jbq->ijpq", Mx, C, My)
         return bx, by, P
 
-    def height_and_gradient(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``h, dh/dx, dh/dy`` at ``uv (m, 2)`` (clamped to the domain), each ``(m,)``."""
+    def _spans(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For ``uv (m, 2)``, clamped to the domain: the power-basis coefficients
+        ``(m, 4, 4)`` of each point's knot span and its offsets ``s, t (m,)`` from
+        the span's lower corner."""
         bx, by, P = self._patches
         x0, x1, y0, y1 = self.domain
         u = np.clip(uv[:, 0], x0, x1)
         v = np.clip(uv[:, 1], y0, y1)
         i = np.clip(np.searchsorted(bx, u, "right") - 1, 0, len(bx) - 2)
         j = np.clip(np.searchsorted(by, v, "right") - 1, 0, len(by) - 2)
-        s, t = u - bx[i], v - by[j]
+        return P[i, j], u - bx[i], v - by[j]
+
+    def height_and_gradient(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``h, dh/dx, dh/dy`` at ``uv (m, 2)`` (clamped to the domain), each ``(m,)``."""
+        Pij, s, t = self._spans(uv)
         one, zero = np.ones_like(s), np.zeros_like(s)
         S = np.stack([one, s, s * s, s * s * s], 1)
         dS = np.stack([zero, one, 2 * s, 3 * s * s], 1)
         T = np.stack([one, t, t * t, t * t * t], 1)
         dT = np.stack([zero, one, 2 * t, 3 * t * t], 1)
-        PT = np.einsum("mab,mb->ma", P[i, j], T)
+        PT = np.einsum("mab,mb->ma", Pij, T)
         h = np.einsum("ma,ma->m", S, PT)
         hx = np.einsum("ma,ma->m", dS, PT)
-        hy = np.einsum("ma,mab,mb->m", S, P[i, j], dT)
+        hy = np.einsum("ma,mab,mb->m", S, Pij, dT)
         return h, hx, hy
 
     def height_derivatives(self, uv: np.ndarray) -> tuple[np.ndarray, ...]:
         """``h, h_x, h_y, h_xx, h_xy, h_yy`` at ``uv (m, 2)`` (clamped), each ``(m,)``."""
-        bx, by, P = self._patches
-        x0, x1, y0, y1 = self.domain
-        u = np.clip(uv[:, 0], x0, x1)
-        v = np.clip(uv[:, 1], y0, y1)
-        i = np.clip(np.searchsorted(bx, u, "right") - 1, 0, len(bx) - 2)
-        j = np.clip(np.searchsorted(by, v, "right") - 1, 0, len(by) - 2)
-        s, t = u - bx[i], v - by[j]
+        Pij, s, t = self._spans(uv)
         one, zero = np.ones_like(s), np.zeros_like(s)
         # rows: the power basis in s (resp. t), its first and second derivatives
         S = np.stack(
@@ -121,7 +121,7 @@ class HeightSurface:
         T = np.stack(
             [one, t, t * t, t * t * t, zero, one, 2 * t, 3 * t * t, zero, zero, 2 * one, 6 * t], 1
         ).reshape(-1, 3, 4)
-        D = np.einsum("mia,mab,mjb->mij", S, P[i, j], T)  # D[i, j] = d^(i+j) h / ds^i dt^j
+        D = np.einsum("mia,mab,mjb->mij", S, Pij, T)  # D[i, j] = d^(i+j) h / ds^i dt^j
         return D[:, 0, 0], D[:, 1, 0], D[:, 0, 1], D[:, 2, 0], D[:, 1, 1], D[:, 0, 2]
 
     def normals(self, uv: np.ndarray) -> np.ndarray:
