@@ -226,6 +226,73 @@ class Metrics:
         return {k: v["value"] for k, v in self.to_dict().items() if "value" in v}
 
 
+@dataclass(frozen=True)
+class VertexMetrics:
+    """The metrics of SPEC section 7 that depend on the mesh vertices alone, not on
+    the bevels or the molds: surface deviation, planarity, and the faces'
+    orientation and area (non-degeneracy).  No choice of bevels changes them,
+    so a geometry that fails one of them fails whatever its solids."""
+
+    surface_deviation_m: MetricValue
+    planarity_mm: MetricValue
+    orientation_rad: MetricValue
+    area_ratio_min: float
+
+    def failing(self) -> list[str]:
+        bad = [
+            name
+            for name in ("surface_deviation_m", "planarity_mm")
+            if not getattr(self, name).passed
+        ]
+        if not self.orientation_rad.passed or self.area_ratio_min < 0.5:
+            bad.append("degenerate faces")
+        return bad
+
+    def values(self) -> dict[str, float]:
+        return {
+            "surface_deviation_m": self.surface_deviation_m.value,
+            "planarity_mm": self.planarity_mm.value,
+            "orientation_max_rad": self.orientation_rad.value,
+            "area_ratio_min": self.area_ratio_min,
+        }
+
+    def most_missed(self) -> str | None:
+        """The failing tolerance with the largest value / tolerance; "degenerate
+        faces" when only the faces' orientation or area fails; None: all met."""
+        ratio = {
+            name: m.value / m.tolerance
+            for name, m in (
+                ("surface_deviation_m", self.surface_deviation_m),
+                ("planarity_mm", self.planarity_mm),
+            )
+            if not m.passed and m.tolerance
+        }
+        if ratio:
+            return max(ratio, key=ratio.get)
+        return "degenerate faces" if self.failing() else None
+
+
+def measure_vertices(
+    mesh: QuadMesh,
+    vertex_distance_m: np.ndarray,
+    surface_normals_at_centroids: np.ndarray,
+    reference_areas: np.ndarray,
+    tolerances,
+) -> VertexMetrics:
+    """The vertex-only metrics (:class:`VertexMetrics`) of ``mesh``'s geometry;
+    arguments as for :func:`measure`."""
+    P = mesh.face_points()
+    planarity = np.abs(diagonal_distance(P))
+    orient = face_orientation(P, surface_normals_at_centroids)
+    area_ratio = face_areas(P) / reference_areas
+    return VertexMetrics(
+        surface_deviation_m=MetricValue(float(vertex_distance_m.max()), tolerances.surface_m, "m"),
+        planarity_mm=MetricValue(float(planarity.max() * 1e3), tolerances.planar_mm, "mm"),
+        orientation_rad=MetricValue(float(orient.max()), 0.5, "rad"),
+        area_ratio_min=float(area_ratio.min()),
+    )
+
+
 def measure(
     mesh: QuadMesh,
     element_vertices: np.ndarray,
@@ -261,10 +328,9 @@ def measure(
     _, _, cong = mold_fit(assignment.to_mold_order(V), cluster, mold_vertices, pts)
     pairs = contacts(mesh)
     ang = contact_angles(V, pairs) if len(pairs) else np.zeros(0)
-    P = mesh.face_points()
-    planarity = np.abs(diagonal_distance(P))
-    orient = face_orientation(P, surface_normals_at_centroids)
-    area_ratio = face_areas(P) / reference_areas
+    vm = measure_vertices(
+        mesh, vertex_distance_m, surface_normals_at_centroids, reference_areas, tolerances
+    )
     tol = tolerances
     return Metrics(
         volume_spread=MetricValue(float(spread.max()), tol.volume_spread, "1"),
@@ -275,11 +341,11 @@ def measure(
         joint_gap_mm=MetricValue(
             float(thickness_m * np.tan(ang.max()) * 1e3 if ang.size else 0.0), None, "mm"
         ),
-        surface_deviation_m=MetricValue(float(vertex_distance_m.max()), tol.surface_m, "m"),
+        surface_deviation_m=vm.surface_deviation_m,
         chord_deviation_m=MetricValue(float(chord_distance_m.max()), None, "m"),
-        planarity_mm=MetricValue(float(planarity.max() * 1e3), tol.planar_mm, "mm"),
-        orientation_rad=MetricValue(float(orient.max()), 0.5, "rad"),
-        area_ratio_min=float(area_ratio.min()),
+        planarity_mm=vm.planarity_mm,
+        orientation_rad=vm.orientation_rad,
+        area_ratio_min=vm.area_ratio_min,
         per_element_congruence_mm=cong * 1e3,
         per_cluster_volume_spread=spread,
         folded_solids=int(np.count_nonzero(folded_solids(V))),

@@ -87,16 +87,18 @@ SEARCH_METRICS = [
 
 
 def _measured(rec: dict) -> bool:
-    """Whether a search record has measured metrics (not: given up early, or
-    degenerate elements, which record only the optimizer's values)."""
+    """Whether a search record has the metrics of its solids (not: given up early,
+    or degenerate elements, which record only the optimizer's values, or failed
+    on its vertices alone, which records only the metrics of its vertices)."""
     return bool(rec.get("metrics")) and "volume_spread" in rec["metrics"]
 
 
 def plot_search_curves(man: dict, path: Path) -> None:
     plt = _plt()
     fig, axes = plt.subplots(2, 2, figsize=(11.0, 8.0), dpi=DPI)
-    recs = [r for r in man["search"] if _measured(r)]
     for ax, (key, label, unit) in zip(axes.ravel(), SEARCH_METRICS, strict=True):
+        # an attempt failed on its vertices alone has its surface deviation
+        recs = [r for r in man["search"] if key in (r.get("metrics") or {})]
         for feas, colour, name in (
             (True, "tab:green", "all tolerances met"),
             (False, "tab:red", "not met"),
@@ -119,10 +121,16 @@ def plot_search_curves(man: dict, path: Path) -> None:
             ax.set_yscale("log")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
-    unmeasured = len(man["search"]) - len(recs)
+    unmeasured = sum(not _measured(r) for r in man["search"])
+    on_vertices = sum(
+        not _measured(r) and "surface_deviation_m" in (r.get("metrics") or {})
+        for r in man["search"]
+    )
     fig.suptitle(
         f"{man['case']}: every k the search tried"
-        + (f" ({unmeasured} attempts not measured, not shown)" if unmeasured else "")
+        + (f" ({unmeasured} attempts without measured solids not shown" if unmeasured else "")
+        + (f"; {on_vertices} failed on their vertices: surface only" if on_vertices else "")
+        + (")" if unmeasured else "")
     )
     _save(plt, fig, path)
 
@@ -294,8 +302,9 @@ def summary_markdown(man: dict, images: list[str]) -> str:
             else f"- What failed: {binding_tolerance(man)}."
         ),
         f"- {len(man['search'])} attempts recorded (see `search_curves.png`; "
-        f"{sum(not _measured(r) for r in man['search'])} of them not measured — given up "
-        "early, or with degenerate elements — and not plotted).",
+        f"{sum(not _measured(r) for r in man['search'])} of them without measured solids — "
+        "given up early, failed on their vertices alone, or with degenerate elements — and "
+        "not plotted).",
         "",
         "## Molds and production batches",
         "",

@@ -40,7 +40,7 @@ from .elements import BevelMode
 from .errors import InputError, format_ids
 from .geometry import face_areas
 from .mesh import QuadMesh
-from .metrics import Metrics, measure
+from .metrics import Metrics, VertexMetrics, measure, measure_vertices
 from .molds import MoldSet, build_molds
 from .optimize import (
     CongruenceProblem,
@@ -266,14 +266,11 @@ class MergeSearch:
         flip = perm[:, 1] == (perm[:, 0] - 1) % 4
         return Assignment(labels[fo], perm, k, flip if flip.any() else None)
 
-    def measure(
-        self, x: np.ndarray, a: Assignment, slot_bevels: np.ndarray, chord: bool = False
-    ) -> tuple[Metrics, MoldSet]:
-        """Metrics of a candidate result, on its solids (NumPy distances to the design
-        surface; the final figures are re-measured on the OCCT surface).  The chord
-        deviation has no tolerance and is only computed with ``chord``."""
+    def measure_vertices(self, x: np.ndarray) -> tuple[VertexMetrics, tuple]:
+        """The metrics of ``x (n, 3)`` that no bevel changes (surface deviation,
+        planarity, the faces' orientation and area), before any solid is built,
+        and ``(distances, centroid feet, normals)`` for :meth:`measure`."""
         mesh = self.mesh.with_vertices(x)
-        ms = build_molds(mesh, x, a, slot_bevels, self.params.thickness_m, self.mode)
         d = np.zeros(mesh.n_vertices)
         T = self._targets
         d[T] = np.linalg.norm(x[T] - self.design.foot_points(x[T], T), axis=1)
@@ -281,6 +278,25 @@ class MergeSearch:
         foot, uv = self.design.surface.closest_points(cen, start=self._centroid_uv)
         self._centroid_uv = uv
         normals = self.design.surface.normals(uv)
+        vm = measure_vertices(mesh, d, normals, self.ref_area, self.params.tolerances)
+        return vm, (d, foot, normals)
+
+    def measure(
+        self,
+        x: np.ndarray,
+        a: Assignment,
+        slot_bevels: np.ndarray,
+        chord: bool = False,
+        vertex_part: tuple | None = None,
+    ) -> tuple[Metrics, MoldSet]:
+        """Metrics of a candidate result, on its solids (NumPy distances to the design
+        surface; the final figures are re-measured on the OCCT surface).  The chord
+        deviation has no tolerance and is only computed with ``chord``;
+        ``vertex_part``: the second value of :meth:`measure_vertices` for this ``x``."""
+        mesh = self.mesh.with_vertices(x)
+        ms = build_molds(mesh, x, a, slot_bevels, self.params.thickness_m, self.mode)
+        d, foot, normals = self.measure_vertices(x)[1] if vertex_part is None else vertex_part
+        cen = x[mesh.faces].mean(axis=1)
         if chord:
             e = mesh.edges
             mid = 0.5 * (x[e[:, 0]] + x[e[:, 1]])
@@ -303,18 +319,23 @@ class MergeSearch:
         return m, ms
 
     def measure_unfolded(
-        self, prob: CongruenceProblem, x: np.ndarray, a: Assignment, slot_bevels: np.ndarray
+        self,
+        prob: CongruenceProblem,
+        x: np.ndarray,
+        a: Assignment,
+        slot_bevels: np.ndarray,
+        vertex_part: tuple | None = None,
     ) -> tuple[Metrics, np.ndarray]:
         """Metrics of ``x`` with ``slot_bevels``, and the bevels to keep.
 
         Optimized bevels can drift along the null space of the facing sums (+d, -d
         along chains of contacts) and fold small elements; then the minimax bevels
         nearest the bisectors (same facing, fold-guarded) replace them if they fold
-        fewer solids.
+        fewer solids.  ``vertex_part``: as for :meth:`measure`.
         """
-        metrics, _ = self.measure(x, a, slot_bevels)
+        metrics, _ = self.measure(x, a, slot_bevels, vertex_part=vertex_part)
         if metrics.folded_solids and self.mode is BevelMode.MOLD:
-            m_lp, b_lp = self.minimax_rescue(prob, x, a)
+            m_lp, b_lp = self.minimax_rescue(prob, x, a, vertex_part)
             if m_lp is not None and m_lp.folded_solids < metrics.folded_solids:
                 return m_lp, b_lp
         return metrics, slot_bevels
@@ -368,7 +389,15 @@ class MergeSearch:
         )
 
     def _record(
-        self, k, feasible, metrics: Metrics | None, t, merges, note, worst=None, missed_most=None
+        self,
+        k,
+        feasible,
+        metrics: Metrics | VertexMetrics | None,
+        t,
+        merges,
+        note,
+        worst=None,
+        missed_most=None,
     ):
         """Append an attempt's record; ``missed_most`` only without ``metrics``
         (an attempt not measured), else the measured metric missed by the most."""
@@ -491,6 +520,11 @@ class MergeSearch:
         which needs the point optimized to the end (on c2-3072, batches given up
         after three steps had violations everywhere, and the split kept one merge
         where the full optimization let it keep 42).
+
+        The metrics returned: None for an attempt given up (not measured) or
+        with degenerate elements, the :class:`VertexMetrics` for one whose
+        vertices already fail (its solids are not built), else the
+        :class:`Metrics` of its solids.
         """
         t = time.perf_counter()
         lab, perm = self.merged_state(st, pairs)
@@ -533,13 +567,31 @@ class MergeSearch:
             )
             return None, None, (prob, res, a)
         bevels = res.bevels
+        vm, vertex_part = self.measure_vertices(res.vertices)
+        if vm.failing():
+            # Fails a tolerance on the vertices alone (surface, planarity, or
+            # degenerate faces), which no bevel changes: infeasible without
+            # building its solids (the solids, the second set of them with the
+            # minimax bevels of unfolding, and the LP were 0.5 s of a 1.1 s
+            # attempt at c2-3072).  The record keeps the vertex metrics.
+            why = vm.failing() + [f"optimizer {k}" for k, v in res.worst.items() if v > 1.0]
+            self._record(
+                a.k,
+                False,
+                vm,
+                time.perf_counter() - t,
+                len(pairs),
+                note + f" (fails: {', '.join(why)}; solids not built)",
+                res.worst,
+            )
+            return None, vm, (prob, res, a)
         try:
-            metrics, bevels = self.measure_unfolded(prob, res.vertices, a, bevels)
+            metrics, bevels = self.measure_unfolded(prob, res.vertices, a, bevels, vertex_part)
         except np.linalg.LinAlgError:  # the failed geometry has degenerate elements
             metrics = None
         ok = self.keeps(metrics, res.worst)
         if not ok and metrics is not None and self._bevels_may_rescue(metrics, res.worst):
-            m_lp, b_lp = self.minimax_rescue(prob, res.vertices, a)
+            m_lp, b_lp = self.minimax_rescue(prob, res.vertices, a, vertex_part)
             if m_lp is not None and self.keeps(m_lp, res.worst):
                 metrics, bevels, ok = m_lp, b_lp, True
                 note += " (minimax bevels)"
@@ -582,7 +634,11 @@ class MergeSearch:
         )
 
     def minimax_rescue(
-        self, prob: CongruenceProblem, x: np.ndarray, a: Assignment
+        self,
+        prob: CongruenceProblem,
+        x: np.ndarray,
+        a: Assignment,
+        vertex_part: tuple | None = None,
     ) -> tuple[Metrics | None, np.ndarray | None]:
         """Metrics of ``x`` with the bevels that minimise its largest facing deviation,
         and those bevels: the minimax LP (:func:`fabshell.optimize.minimax_bevels`,
@@ -592,23 +648,23 @@ class MergeSearch:
         results that miss only facing: the least squares weigh every contact's
         facing residual in a sum, so a point whose geometry admits bevels within
         the facing tolerance can end just above it.  ``(None, None)`` when the LP
-        fails.
+        fails.  ``vertex_part``: as for :meth:`measure`.
         """
         b_lp, _ = minimax_bevels(prob, x, self.params.thickness_m)
         if b_lp is None:
             return None, None
-        m_lp, _ = self.measure(x, a, b_lp)
+        m_lp, _ = self.measure(x, a, b_lp, vertex_part=vertex_part)
         return m_lp, b_lp
 
     @staticmethod
-    def keeps(metrics: Metrics | None, worst: dict[str, float]) -> bool:
+    def keeps(metrics: Metrics | VertexMetrics | None, worst: dict[str, float]) -> bool:
         """Whether an attempt's result is kept: on the independent measure of its
         element vertices against the reported tolerances (SPEC §7), not on the
         optimizer's internal targets (``worst``, scaled violations), which lie
         inside those tolerances, so a point that misses a margin but meets every
         tolerance is a result.  The collapse guard ("area": each face keeps
         ``min_area_ratio`` of its area) has no reported tolerance and must hold."""
-        return metrics is not None and metrics.feasible and worst.get("area", 0.0) <= 1.0
+        return isinstance(metrics, Metrics) and metrics.feasible and worst.get("area", 0.0) <= 1.0
 
     def implicated(
         self, st: SearchState, prob: CongruenceProblem, res, a: Assignment, pairs

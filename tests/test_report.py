@@ -73,7 +73,7 @@ def test_summary_tells_what_the_manifest_says(c2_48_package):
     unmeasured = sum("volume_spread" not in (r.get("metrics") or {}) for r in search)
     assert f"- {len(search)} attempts recorded (see `search_curves.png`; {unmeasured} of" in text
     assert all(
-        "not measured" in r["note"] or "degenerate" in r["note"]
+        "not measured" in r["note"] or "degenerate" in r["note"] or "not built" in r["note"]
         for r in search
         if "volume_spread" not in (r.get("metrics") or {})
     )

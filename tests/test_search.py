@@ -3,6 +3,7 @@
 import numpy as np
 from conftest import formfound
 
+from fabshell.metrics import VertexMetrics
 from fabshell.params import RunParameters
 from fabshell.search import MergeSearch
 from fabshell.surface import build_design_surface
@@ -183,6 +184,18 @@ def test_a_merge_is_kept_on_the_measured_tolerances_not_the_internal_targets():
             over = {b: rec.optimizer_worst[b] / lim for b, lim in give_up.items()}
             assert max(over.values()) > 1.0 and rec.binding == max(over, key=over.get)
             continue
+        if "solids not built" in rec.note:  # failed on its vertices alone
+            assert not rec.feasible and "volume_spread" not in rec.metrics
+            on_vertices = {n: limits[n] for n in ("surface_deviation_m", "planarity_mm")}
+            ratio = {n: rec.metrics[n] / tol for n, tol in on_vertices.items()}
+            degenerate = rec.metrics["orientation_max_rad"] > 0.5 or (
+                rec.metrics["area_ratio_min"] < 0.5
+            )
+            assert max(ratio.values()) > 1.0 or degenerate
+            assert rec.binding == (
+                max(ratio, key=ratio.get) if max(ratio.values()) > 1.0 else "degenerate faces"
+            )
+            continue
         within = all(rec.metrics[name] <= tol for name, tol in limits.items())
         guard = rec.optimizer_worst.get("area", 0.0) <= 1.0
         if rec.feasible:
@@ -192,6 +205,27 @@ def test_a_merge_is_kept_on_the_measured_tolerances_not_the_internal_targets():
             if not within:  # what failed it: the measured metric missed by the most
                 ratio = {n: rec.metrics[n] / tol for n, tol in limits.items()}
                 assert rec.binding == max(ratio, key=ratio.get)
+
+
+def test_an_attempt_whose_vertices_fail_is_not_built_and_its_solids_would_fail():
+    """An attempt whose optimized vertices already miss a tolerance no bevel changes
+    (surface, planarity, degenerate faces) is recorded infeasible without its
+    solids; measured on its solids all the same (and with the minimax bevels),
+    it fails there too, with the same vertex-only values."""
+    s = _search(1)
+    s.deadline = float("inf")
+    st = s.initial_state()
+    groups = s._disjoint_groups(st, s.candidates(st, {}), 6)
+    new, vm, (prob, res, a) = s.attempt(st, sum(groups, []), "test")  # 12 sets to 6
+    rec = s.records[-1]
+    assert new is None and isinstance(vm, VertexMetrics) and vm.failing()
+    assert "solids not built" in rec.note and not rec.feasible and not s.keeps(vm, res.worst)
+    assert set(rec.metrics) == set(vm.values())
+    for bevels in (res.bevels, s.minimax_rescue(prob, res.vertices, a)[1]):
+        m, _ = s.measure(res.vertices, a, bevels)
+        assert not m.feasible and set(vm.failing()) <= set(m.failing())
+        for name in ("surface_deviation_m", "planarity_mm", "orientation_rad"):
+            assert np.isclose(getattr(m, name).value, getattr(vm, name).value, rtol=1e-9)
 
 
 def test_bevels_that_miss_only_facing_are_replaced_by_the_minimax_bevels():
@@ -270,7 +304,7 @@ def test_an_attempt_far_from_every_tolerance_is_given_up_early():
     s.opt = replace(s.opt, give_up_schedule=())
     new_full, m_full, (_, res_full, _) = s.attempt(st, everything, "test", give_up=True)
     assert res_full.gave_up is None and res_full.lm_iterations > 3
-    assert new_full is None and (m_full is None or not m_full.feasible)
+    assert new_full is None and not s.keeps(m_full, res_full.worst)
     s.opt = replace(s.opt, give_up_schedule=type(s).give_up_schedule)  # the search's own
     new_one, _, (_, res_one, _) = s.attempt(st, groups[0], "test", give_up=True)
     assert new_one is not None and res_one.gave_up is None
