@@ -935,7 +935,7 @@ class MergeSearch:
                 stop = self.deadline
                 if switch is not None and st.k > switch[1]:  # not yet switch[0] (loop top)
                     stop = min(stop, switch[0])
-                new = self._attempt_stream(st, todo, f"final pass ({self.reach} nearest)", stop)
+                new, _ = self._attempt_stream(st, todo, f"final pass ({self.reach} nearest)", stop)
                 if new is None:
                     continue
                 st, verifying, streak, batch = new, False, 0, 2
@@ -954,10 +954,17 @@ class MergeSearch:
             n = sum(len(g) for g in groups)
             call(self.progress, f"k search: k = {st.k}, round {rounds}: {n} merges")
             if len(groups) == 1 and self.workers > 1:
-                # single merges: try the next few candidates side by side instead
-                singles = self._disjoint_groups(st, cands, self.workers)
-                new = self._attempt_each(st, singles, f"round {rounds}", resolve=True)
-                st, ok, bad = (st, 0, len(singles)) if new is None else (new, 1, 0)
+                # single merges: stream the next candidates through the workers,
+                # up to the first feasible one or the end of the streak
+                new, bad = self._attempt_stream(
+                    st,
+                    cands[: self.max_streak - streak],
+                    f"round {rounds}, single merges side by side",
+                    self.deadline,
+                    resolve=True,
+                    ahead=self.workers,
+                )
+                st, ok, bad = (st, 0, bad) if new is None else (new, 1, 0)
             else:
                 st, ok, bad = self._try_groups(st, groups, f"round {rounds}")
             if ok == 0 and bad == 0:  # nothing could be tried: do not offer these again
@@ -1031,75 +1038,72 @@ class MergeSearch:
                 break
         return groups
 
-    def _attempt_each(
-        self, st: SearchState, groups: list, note: str, resolve: bool = False
-    ) -> SearchState | None:
-        """Try each merge group (a pair and its mirror image) alone from ``st``, side by
-        side in the worker processes; the first feasible one in order wins, the
-        infeasible ones are marked failed.  Deterministic: the order, not the clock,
-        decides.  ``resolve``: recompute the correspondences first (as a round does)."""
-        if resolve:
-            groups = [(self._resolve_groups(st, [g]) or [g])[0] for g in groups]
-        in_workers = len(groups) > 1 and self.workers > 1
-        if in_workers:
-            results = self._parallel(st, groups, note)
-        else:
-            results = []
-            for grp in groups:
-                new, _, _ = self.attempt(st, grp, note, give_up=True)
-                results.append((new, self.records[-1]))
-                if new is not None:
-                    break
-        winner = None
-        # sequential: up to a success
-        for grp, (new, rec) in zip(groups, results, strict=False):
-            if in_workers:  # made in a worker: not yet in this process's records
-                self.records.append(rec)
-            self.missed_by[self._pair_key(st, grp[0])] = self._missed(new, rec)
-            if new is None:
-                self._fail(st, grp[0])
-            elif winner is None:
-                winner = new
-        if winner is not None:
-            self.version += 1
-            call(self.progress, f"k search: k = {winner.k} feasible")
-        return winner
+    def _attempt_each(self, st: SearchState, groups: list, note: str) -> SearchState | None:
+        """Try each merge group (a pair and its mirror image) alone from ``st`` in this
+        process, in order, up to the first feasible one; the infeasible ones are
+        marked failed.  (Several processes: :meth:`_attempt_stream`.)"""
+        for grp in groups:
+            new, _, _ = self.attempt(st, grp, note, give_up=True)
+            self.missed_by[self._pair_key(st, grp[0])] = self._missed(new, self.records[-1])
+            if new is not None:
+                self.version += 1
+                call(self.progress, f"k search: k = {new.k} feasible")
+                return new
+            self._fail(st, grp[0])
+        return None
 
     def _attempt_stream(
-        self, st: SearchState, cands: list, note: str, stop: float
-    ) -> SearchState | None:
+        self,
+        st: SearchState,
+        cands: list,
+        note: str,
+        stop: float,
+        resolve: bool = False,
+        ahead: int | None = None,
+    ) -> tuple[SearchState | None, int]:
         """Try each candidate merge (with its mirror image) alone from ``st``, in order,
-        until one is feasible or the clock passes ``stop``; returns that state or None.
+        until one is feasible or the clock passes ``stop``; returns that state (or
+        None) and how many failed before it.  ``resolve``: recompute each pair's
+        correspondence for ``st`` first (as a round does); ``ahead``: attempts in
+        flight (default three per worker).
 
-        The final pass: in the worker processes, a few attempts ahead of the one
-        whose result is read next, so that a worker that finishes starts the
-        next attempt at once (two at a time with a wait for the slower of each
-        two left the cores idle a third of the time on c2-768).  Deterministic
-        all the same: results are read in order, the first feasible one wins,
-        the failures before it are marked failed, and the attempts after it
-        are dropped unread (they would be tried again from the new geometry)."""
+        The final pass, and a round's single merges: in the worker processes, a
+        few attempts ahead of the one whose result is read next, so that a
+        worker that finishes starts the next attempt at once (two at a time
+        with a wait for the slower of each two left the cores idle a third of
+        the time on c2-768).  Deterministic all the same: results are read in
+        order, the first feasible one wins, the failures before it are marked
+        failed, and the attempts after it are dropped unread (they would be
+        tried again from the new geometry)."""
+
+        def group(c) -> list:
+            grp = self._with_mirror(st, c)
+            return (self._resolve_groups(st, [grp]) or [grp])[0] if resolve else grp
+
+        failed = 0
         if self.workers <= 1:
             for c in cands:
                 if time.perf_counter() > stop:
                     break
-                new = self._attempt_each(st, [self._with_mirror(st, c)], note)
+                new = self._attempt_each(st, [group(c)], note)
                 if new is not None:
-                    return new
-            return None
+                    return new, failed
+                failed += 1
+            return None, failed
         from collections import deque
 
         pool = self._worker_pool()
         call(self.progress, f"k search: k = {st.k}, {len(cands)} single merges, {note}")
         todo = iter(cands)
         pending: deque = deque()
-        ahead = 3 * self.workers
+        ahead = 3 * self.workers if ahead is None else ahead
 
         def submit() -> None:
             while len(pending) < ahead and time.perf_counter() <= stop:
                 c = next(todo, None)
                 if c is None:
                     return
-                grp = self._with_mirror(st, c)
+                grp = group(c)
                 pending.append((grp, pool.submit(_attempt_in_worker, st, grp, note)))
 
         submit()
@@ -1113,13 +1117,14 @@ class MergeSearch:
                 winner = new
                 break
             self._fail(st, grp[0])
+            failed += 1
             submit()
         for _, future in pending:  # not read: cancelled, or left to finish unread
             future.cancel()
         if winner is not None:
             self.version += 1
             call(self.progress, f"k search: k = {winner.k} feasible")
-        return winner
+        return winner, failed
 
     def _worker_pool(self):
         """The worker processes (forked on first use: they inherit this search)."""
@@ -1147,16 +1152,6 @@ class MergeSearch:
         self.design._cache.clear()
         self.design._cache.update({key: dict(c) for key, c in cache.items()})
         self._centroid_uv = centroid_uv
-
-    def _parallel(self, st: SearchState, groups: list, note: str) -> list:
-        self._worker_pool()
-        n = len(groups)
-        call(self.progress, f"k search: k = {st.k}, {n} single merges side by side")
-        futures = [
-            self._pool.submit(_attempt_in_worker, st, grp, f"{note}, {i + 1} of {n} side by side")
-            for i, grp in enumerate(groups)
-        ]
-        return [f.result() for f in futures]
 
     def _try_groups(self, st: SearchState, groups: list, note: str):
         """Merge ``groups`` (each a pair and its mirror image); on failure drop the groups

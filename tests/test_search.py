@@ -28,9 +28,8 @@ def test_side_by_side_search_is_deterministic_and_feasible():
     np.testing.assert_allclose(r1.state.x, r2.state.x, atol=0, rtol=0)
     assert r1.established.startswith("k_min =")
     # one record per attempt, also for the attempts made in the workers
-    assert sum(rec.merges > 0 for rec in r1.records) >= 2 * sum(
-        "1 of 2 side by side" in rec.note for rec in r1.records
-    )
+    assert sum(rec.merges > 0 for rec in r1.records) == len(r1.records) - 1
+    assert sum("single merges side by side" in rec.note for rec in r1.records) >= 2
 
 
 def test_final_pass_stream_reads_results_in_order():
@@ -49,12 +48,12 @@ def test_final_pass_stream_reads_results_in_order():
     order = far + [near] + far[:2]  # five that fail, the one that works, two more
     try:
         n0 = len(s2.records)
-        won = s2._attempt_stream(st, order, "test", float("inf"))
+        won, failed = s2._attempt_stream(st, order, "test", float("inf"))
     finally:
         s2._pool.shutdown()
         s2._pool = None
     recs = s2.records[n0:]
-    assert [r.feasible for r in recs] == [False] * 5 + [True]
+    assert [r.feasible for r in recs] == [False] * 5 + [True] and failed == 5
     assert all(s2.failed[s2._pair_key(st, c)] == 0 for c in far)
     assert s2.version == 1 and s2._pair_key(st, near) not in s2.failed
     alone = None
@@ -66,7 +65,7 @@ def test_final_pass_stream_reads_results_in_order():
     np.testing.assert_allclose(won.x, alone.x, atol=1e-9)
     # past the stop time nothing is started
     n1 = len(s2.records)
-    assert s2._attempt_stream(st, order, "test", 0.0) is None and len(s2.records) == n1
+    assert s2._attempt_stream(st, order, "test", 0.0) == (None, 0) and len(s2.records) == n1
     s2._pool.shutdown()
     s2._pool = None
 
