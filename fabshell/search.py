@@ -198,6 +198,20 @@ def _attempt_in_worker(st: SearchState, pairs, note: str):
     return new, s.records[-1]
 
 
+def _batch_in_worker(st: SearchState, groups: list, note: str):
+    """A batch of merge groups in a worker, optimized to the end as a batch is:
+    (new state or None, its record, the indices into its flat pairs that
+    :meth:`MergeSearch.implicated` finds violated, or None when kept)."""
+    s = _WORKER_SEARCH
+    s.progress = None
+    s.records = []
+    s.restore_projection_starts()
+    flat = [g for grp in groups for g in grp]
+    new, _, (prob, res, a) = s.attempt(st, flat, note)
+    bad_flat = None if new is not None else s.implicated(st, prob, res, a, flat)
+    return new, s.records[-1], bad_flat
+
+
 class MergeSearch:
     """Runs the search on a planarized, exactly symmetric mesh."""
 
@@ -245,7 +259,10 @@ class MergeSearch:
         self.workers = params.search_workers
         self._pool = None
         self._fork_starts = ({}, None)  # projection warm starts at the workers' fork
-        self._ahead: dict = {}  # group -> (state, future): attempts run ahead (_run_ahead)
+        # groups -> (state, note, future): attempts run ahead (_run_ahead), and
+        # every run-ahead future not yet known to be done (read or dropped)
+        self._ahead: dict = {}
+        self._ahead_running: list = []
         self._orbit_sets_of = None  # (orbit labels, orbits of each set) of the last state
         self.reach = self.verify_neighbors  # nearest sets per set in the final pass (widens)
         self.t0 = time.perf_counter()
@@ -1168,19 +1185,24 @@ class MergeSearch:
         if not groups or time.perf_counter() > self.deadline:
             return st, 0, 0
         flat = [g for grp in groups for g in grp]
-        ahead = self._ahead_of(st, groups[0]) if len(groups) == 1 else None
+        ahead = self._ahead_of(st, groups)
+        bad_flat = None
         if ahead is not None:
-            # tried alone in a worker while the batch it came from was optimized
+            # tried in a worker while the batch it came from was optimized
             ahead_note, future = ahead
-            new, rec = future.result()
+            new, rec, *more = future.result()
+            bad_flat = more[0] if more else None
             rec = replace(rec, note=rec.note.replace(ahead_note, note + ", run ahead", 1))
             self.records.append(rec)
         else:
-            if len(groups) in (2, 3) and self.workers > 1:
+            if self.workers > 1 and len(groups) in (2, 3):
                 h = len(groups) // 2
                 for half in (groups[:h], groups[h:]):
                     if len(half) == 1:
-                        self._run_ahead(st, half[0], note)
+                        self._run_ahead(st, half, note)
+            elif self.workers > 1 and len(groups) >= 4 and not self._ahead_busy():
+                # the first half of its bisection, on the core the batch leaves idle
+                self._run_ahead(st, groups[: len(groups) // 2], note)
             new, _, info = self.attempt(st, flat, note, give_up=len(groups) == 1)
         if new is not None:
             self.version += 1
@@ -1189,8 +1211,9 @@ class MergeSearch:
         if len(groups) == 1:
             self._fail(st, groups[0][0])
             return st, 0, 1
-        prob, res, a = info
-        bad_flat = self.implicated(st, prob, res, a, flat)
+        if bad_flat is None:
+            prob, res, a = info
+            bad_flat = self.implicated(st, prob, res, a, flat)
         starts = np.cumsum([0] + [len(g) for g in groups])
         bad = [
             i
@@ -1208,25 +1231,39 @@ class MergeSearch:
         st2, ok2, f2 = self._try_groups_from(st1, groups[h:], note + ", second half")
         return st2, ok1 + ok2, f1 + f2
 
-    def _run_ahead(self, st: SearchState, group: list, note: str) -> None:
-        """Start the attempt of ``group`` alone from ``st`` in a worker, ahead of need.
+    def _run_ahead(self, st: SearchState, groups: list, note: str) -> None:
+        """Start the attempt of ``groups`` (one group, or a batch of them) from ``st``
+        in a worker, ahead of need.
 
-        A failed batch of two or three groups goes on with one of them alone
-        from the same geometry (the half of a bisection, or the one without
-        violations), which the parent would otherwise optimize after the
-        batch while the workers wait.  The same attempt, so the same path:
-        :meth:`_try_groups_from` reads it where it would have made it, and
-        drops it unread where the path goes elsewhere."""
-        key = repr(group)
+        A failed batch goes on with part of itself from the same geometry (the
+        first half of its bisection, or the groups without violations), which
+        the parent would otherwise optimize after the batch while the workers
+        wait.  A batch of two or three groups runs each single group of its
+        halves ahead; a larger one its first half, when no worker is busy with
+        an earlier run-ahead (the parent and one worker keep both cores busy;
+        an attempt cannot be stopped once started).  The same attempt, so the
+        same path: :meth:`_try_groups_from` reads it where it would have made
+        it, and drops it unread where the path goes elsewhere."""
+        key = repr(groups)
         if key not in self._ahead:
-            ahead_note = f"{note}, one group alone"
-            future = self._worker_pool().submit(_attempt_in_worker, st, group, ahead_note)
+            ahead_note = f"{note}, ahead"
+            pool = self._worker_pool()
+            if len(groups) == 1:
+                future = pool.submit(_attempt_in_worker, st, groups[0], ahead_note)
+            else:
+                future = pool.submit(_batch_in_worker, st, groups, ahead_note)
             self._ahead[key] = (st, ahead_note, future)
+            self._ahead_running.append(future)
 
-    def _ahead_of(self, st: SearchState, group: list):
-        """``(note, future)`` of the attempt of ``group`` alone from this very ``st``
-        run ahead, or None."""
-        entry = self._ahead.get(repr(group))
+    def _ahead_busy(self) -> bool:
+        """Whether an attempt run ahead may still be running in a worker."""
+        self._ahead_running = [f for f in self._ahead_running if not f.done()]
+        return bool(self._ahead_running)
+
+    def _ahead_of(self, st: SearchState, groups: list):
+        """``(note, future)`` of the attempt of ``groups`` from this very ``st`` run
+        ahead, or None."""
+        entry = self._ahead.get(repr(groups))
         return entry[1:] if entry is not None and entry[0] is st else None
 
     def _with_mirror(self, st: SearchState, c) -> list:

@@ -110,6 +110,44 @@ def test_a_failed_small_batch_reads_its_groups_run_ahead():
     np.testing.assert_allclose(new1.x, new2.x, atol=1e-9)
 
 
+def test_a_failed_large_batch_reads_its_first_half_run_ahead():
+    """A failed batch of four groups goes on with its first half from the same
+    geometry; with workers that half was optimized as a batch in a worker while
+    the whole was, and is read (with the violations its split needs) instead of
+    optimized again: the same attempts, outcomes and state as one process."""
+    out = {}
+    for workers in (1, 2):
+        s = _search(workers)
+        s.deadline = float("inf")
+        s.failed, s.tries, s.missed_by, s.version = {}, {}, {}, 0
+        st = s.initial_state()
+        # the two nearest pairs, then the least alike: 4 groups, 7 merges, too many
+        order = s.candidates(st, {}, 2)[:2] + s.candidates(st, {}, st.k - 1)[::-1]
+        groups = s._disjoint_groups(st, order, 4)
+        assert len(groups) == 4
+        n0 = len(s.records)
+        try:
+            new, ok, bad = s._try_groups(st, groups, "test")
+        finally:
+            if s._pool is not None:
+                s._pool.shutdown()
+                s._pool = None
+        out[workers] = (new, ok, bad, s.records[n0:])
+    (new1, ok1, bad1, recs1), (new2, ok2, bad2, recs2) = out[1], out[2]
+    assert (ok1, bad1) == (ok2, bad2) and ok1 >= 1 and bad1 >= 1
+    assert [(r.k, r.feasible, r.merges) for r in recs1] == [
+        (r.k, r.feasible, r.merges) for r in recs2
+    ]
+    assert not recs2[0].feasible and recs2[0].merges == sum(len(g) for g in groups)
+    first_half = recs2[1]  # a batch of two groups, read from the worker
+    assert first_half.note.startswith("test, first half, run ahead") and first_half.merges >= 2
+    assert [r.note.split(" (")[0] for r in recs1] == [
+        r.note.split(" (")[0].replace(", run ahead", "") for r in recs2
+    ]
+    np.testing.assert_array_equal(new1.orbit_label, new2.orbit_label)
+    np.testing.assert_allclose(new1.x, new2.x, atol=1e-9)
+
+
 def test_one_worker_has_no_pool():
     s = _search(1)
     r = s.run()
