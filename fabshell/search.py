@@ -259,10 +259,8 @@ class MergeSearch:
         self.workers = params.search_workers
         self._pool = None
         self._fork_starts = ({}, None)  # projection warm starts at the workers' fork
-        # groups -> (state, note, future): attempts run ahead (_run_ahead), and
-        # every run-ahead future not yet known to be done (read or dropped)
+        # groups -> (state, note, future): attempts run ahead (_run_ahead), not yet read
         self._ahead: dict = {}
-        self._ahead_running: list = []
         self._orbit_sets_of = None  # (orbit labels, orbits of each set) of the last state
         self.reach = self.verify_neighbors  # nearest sets per set in the final pass (widens)
         self.t0 = time.perf_counter()
@@ -1200,7 +1198,7 @@ class MergeSearch:
                 for half in (groups[:h], groups[h:]):
                     if len(half) == 1:
                         self._run_ahead(st, half, note)
-            elif self.workers > 1 and len(groups) >= 4 and not self._ahead_busy():
+            elif self.workers > 1 and len(groups) >= 4 and not self._ahead:
                 # the first half of its bisection, on the core the batch leaves idle
                 self._run_ahead(st, groups[: len(groups) // 2], note)
             new, _, info = self.attempt(st, flat, note, give_up=len(groups) == 1)
@@ -1239,11 +1237,14 @@ class MergeSearch:
         first half of its bisection, or the groups without violations), which
         the parent would otherwise optimize after the batch while the workers
         wait.  A batch of two or three groups runs each single group of its
-        halves ahead; a larger one its first half, when no worker is busy with
-        an earlier run-ahead (the parent and one worker keep both cores busy;
-        an attempt cannot be stopped once started).  The same attempt, so the
-        same path: :meth:`_try_groups_from` reads it where it would have made
-        it, and drops it unread where the path goes elsewhere."""
+        halves ahead; a larger one its first half, unless an earlier run-ahead
+        of the same round is still unread (the parent and one worker keep both
+        cores busy; an attempt cannot be stopped once started).  That condition
+        is on the search's own state, not on the clock (whether a worker is
+        still busy), so which attempts are read from a worker, and so the
+        result to the last bit, does not depend on timing.  The same attempt, so the same
+        path: :meth:`_try_groups_from` reads it where it would have made it,
+        and drops it unread where the path goes elsewhere."""
         key = repr(groups)
         if key not in self._ahead:
             ahead_note = f"{note}, ahead"
@@ -1253,18 +1254,15 @@ class MergeSearch:
             else:
                 future = pool.submit(_batch_in_worker, st, groups, ahead_note)
             self._ahead[key] = (st, ahead_note, future)
-            self._ahead_running.append(future)
-
-    def _ahead_busy(self) -> bool:
-        """Whether an attempt run ahead may still be running in a worker."""
-        self._ahead_running = [f for f in self._ahead_running if not f.done()]
-        return bool(self._ahead_running)
 
     def _ahead_of(self, st: SearchState, groups: list):
         """``(note, future)`` of the attempt of ``groups`` from this very ``st`` run
-        ahead, or None."""
+        ahead (no longer unread once asked for), or None."""
         entry = self._ahead.get(repr(groups))
-        return entry[1:] if entry is not None and entry[0] is st else None
+        if entry is None or entry[0] is not st:
+            return None
+        del self._ahead[repr(groups)]
+        return entry[1:]
 
     def _with_mirror(self, st: SearchState, c) -> list:
         """The pair ``c`` and, keeping the shell mirror-symmetric, its mirror image."""
