@@ -7,14 +7,45 @@ matrix changes a little from one solve to the next (Newton iterations),
 :class:`ChordSolver` keeps the old factorisation until the caller asks for
 a new one.  The optimizer's Levenberg-Marquardt steps, many small matrices
 of nearly one pattern, use :class:`PatternLDL` (QDLDL, refactorised on that
-pattern) instead.
+pattern; CHOLMOD's supernodal Cholesky for the few whose factors fill in
+heavily, when scikit-sparse is installed) instead.
 """
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+
+# A factor with more nonzeros per column than this is refactorised with
+# CHOLMOD's supernodal Cholesky (dense blocks, BLAS-3) when scikit-sparse is
+# installed (the ``cholmod`` extra).  The optimizer's single merges stay far
+# below (c2-768 ~19, c2-3072 ~27 per column; QDLDL refactorises them in 1 and
+# 9 ms, CHOLMOD in 2 and 23); a batch of hundreds of merges couples the mold
+# features and bevels of large, scattered sets across the shell (c2-3072's
+# second round, 303 merges: ~100 per column, QDLDL 100-280 ms, CHOLMOD 45 ms).
+SUPERNODAL_FILL_PER_COLUMN = 50.0
+_UNSET = object()
+_CHOLMOD = _UNSET
+
+
+def cholmod_module():
+    """scikit-sparse's ``sksparse.cholmod``, or None when it is not installed.
+
+    Its BLAS runs on one thread: the search already keeps every core busy
+    with one process each, and a threaded BLAS in forked workers oversubscribes
+    them."""
+    global _CHOLMOD
+    if _CHOLMOD is _UNSET:
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+        try:
+            from sksparse import cholmod
+        except ImportError:
+            cholmod = None
+        _CHOLMOD = cholmod
+    return _CHOLMOD
 
 
 def nested_dissection(
@@ -109,10 +140,22 @@ class PatternLDL:
     matrix: c2-768 (1,382 unknowns) SuperLU with COLAMD 3.8 ms, QDLDL 2.9 ms
     new and 1.1 ms refactorised; c2-3072 (5,810 unknowns) 30 ms, 15 ms and
     7.4 ms.
+
+    When a factor of the sequence has more than
+    :data:`SUPERNODAL_FILL_PER_COLUMN` nonzeros per column and scikit-sparse
+    is installed, the rest of the sequence is factorised with CHOLMOD's
+    supernodal Cholesky instead (one analysis per pattern): the same
+    solutions to round-off, 2-6 times faster on such factors.
     """
 
-    def __init__(self):
+    def __init__(self, supernodal: bool = True):
+        """``supernodal``: refactorise heavily filled factors with CHOLMOD when it
+        is installed (:data:`SUPERNODAL_FILL_PER_COLUMN`)."""
         self._solver = None
+        self._cholmod = cholmod_module() if supernodal else None
+        self._heavy = False  # this sequence's factors fill in heavily: CHOLMOD from now on
+        self._super = None  # CHOLMOD's factor of the current pattern
+        self._last_super = False  # whether the last factorisation was CHOLMOD's
         self._n = -1
         self._keys = np.zeros(0, np.int64)  # sorted col * n + row of the upper triangle
         self._rows = self._indptr = None
@@ -141,13 +184,39 @@ class PatternLDL:
         data = np.zeros(len(self._keys))
         data[pos] = A.data[up]
         upper = sp.csc_matrix((data, self._rows, self._indptr), shape=(n, n))
+        self.factorizations += 1
+        if self._heavy:
+            self._factor_supernodal(upper)
+            return self
         if self._solver is None:
             self._solver = qdldl.Solver(upper, upper=True)
             self.symbolic += 1
+            # each new pattern's fill decides (hinges switching on can couple
+            # distant sets: c2-3072, 156 merges, 37 -> 89 per column); once
+            # heavy, the sequence stays with CHOLMOD (its patterns only widen)
+            if self._cholmod is not None:
+                fill = self._solver.factors()[0].nnz
+                self._heavy = fill > SUPERNODAL_FILL_PER_COLUMN * n
         else:
             self._solver.update(upper, upper=True)
-        self.factorizations += 1
+        self._last_super = False
         return self
+
+    def _factor_supernodal(self, upper: sp.csc_matrix) -> None:
+        """CHOLMOD's supernodal LL^T of the matrix whose upper triangle is ``upper``
+        (a new analysis when the pattern was widened).  A matrix that is not
+        positive definite raises RuntimeError, as QDLDL's failures do."""
+        cm = self._cholmod
+        lower = upper.T.tocsc()  # CHOLMOD reads the lower triangle
+        try:
+            if self._super is None:
+                self._super = cm.analyze(lower, mode="supernodal")
+                self.symbolic += 1
+            self._super.cholesky_inplace(lower)
+        except cm.CholmodError as exc:
+            self._super = None
+            raise RuntimeError(f"CHOLMOD: {exc}") from exc
+        self._last_super = True
 
     def _map(self, A: sp.csc_matrix) -> None:
         """Where ``A``'s upper-triangle entries go in the pattern (widened if needed)."""
@@ -163,7 +232,7 @@ class PatternLDL:
         if new.any():  # new entries: widen the pattern, a new symbolic factorisation
             add = keys[new]
             union = np.insert(self._keys, np.searchsorted(self._keys, add), add)
-            self._n, self._keys, self._solver = n, union, None
+            self._n, self._keys, self._solver, self._super = n, union, None, None
             self._rows = (union % n).astype(np.int32)
             self._indptr = np.r_[0, np.cumsum(np.bincount(union // n, minlength=n))].astype(
                 np.int32
@@ -172,7 +241,14 @@ class PatternLDL:
         self._up, self._pos = up, pos
         self._last_indices, self._last_indptr = A.indices, A.indptr
 
+    @property
+    def backend(self) -> str:
+        """Which factorisation the last :meth:`factor` made: "qdldl" or "cholmod"."""
+        return "cholmod" if self._last_super else "qdldl"
+
     def solve(self, b: np.ndarray) -> np.ndarray:
+        if self._last_super:
+            return self._super(np.asarray(b, float))
         if self._solver is None:
             raise RuntimeError("PatternLDL.solve before factor")
         return self._solver.solve(np.asarray(b, float))

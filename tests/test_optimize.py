@@ -324,3 +324,69 @@ def test_pattern_ldl_solves_like_a_dense_solve_and_refactorises_on_one_pattern(r
     wide = (sub + far).tocsc()
     assert np.allclose(ldl.factor(wide).solve(b), np.linalg.solve(wide.toarray(), b), rtol=1e-8)
     assert ldl.symbolic == n_sym + 1
+
+
+def _coupled_grid(rng, m: int = 30, n_sets: int = 60, per: int = 30):
+    """A grid Laplacian's normal matrix with ``n_sets`` extra unknowns, each tied to
+    ``per`` scattered grid unknowns (as a big batch ties the mold features of
+    large sets to their members all over the shell): heavy fill-in."""
+    import scipy.sparse as sp
+
+    n_grid = m * m
+    eye, tri = sp.identity(m), sp.diags([-1.0, 2.0, -1.0], [-1, 0, 1], shape=(m, m))
+    lap = sp.kron(eye, tri) + sp.kron(tri, eye)
+    rows = np.repeat(np.arange(n_sets), per)
+    cols = rng.integers(0, n_grid, n_sets * per)
+    tie = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n_sets, n_grid))
+    J = sp.vstack(
+        [
+            sp.hstack([lap, sp.csr_matrix((n_grid, n_sets))]),
+            sp.hstack([tie, -float(per) * sp.identity(n_sets)]),
+        ]
+    ).tocsr()
+    return (J.T @ J + 1e-3 * sp.identity(n_grid + n_sets)).tocsc(), lap.tocsc()
+
+
+def test_pattern_ldl_hands_heavily_filled_factors_to_cholmod(rng):
+    """Beyond SUPERNODAL_FILL_PER_COLUMN nonzeros per column of its factor, the
+    sequence is refactorised with CHOLMOD's supernodal Cholesky: the same
+    solutions as a dense solve (and as QDLDL), on refactorisations and on a
+    widened pattern; a mesh-like matrix stays with QDLDL; a matrix that is not
+    positive definite fails as QDLDL's failures do (RuntimeError)."""
+    import scipy.sparse as sp
+
+    from fabshell.sparse import SUPERNODAL_FILL_PER_COLUMN, PatternLDL, cholmod_module
+
+    assert cholmod_module() is not None, "scikit-sparse (the dev extra) is not installed"
+    heavy, lap = _coupled_grid(rng)
+    n = heavy.shape[0]
+    only_qdldl = PatternLDL(supernodal=False)
+    ldl = PatternLDL()
+    b = rng.normal(size=n)
+    x = ldl.factor(heavy).solve(b)  # the first factor, QDLDL's, shows the fill
+    assert ldl.backend == "qdldl" and ldl._heavy
+    assert only_qdldl.factor(heavy)._solver.factors()[0].nnz > SUPERNODAL_FILL_PER_COLUMN * n
+    assert np.allclose(x, np.linalg.solve(heavy.toarray(), b), rtol=1e-8, atol=1e-12)
+    sym = ldl.symbolic
+    for A in (2.0 * heavy, heavy + sp.diags(rng.uniform(0.1, 1.0, n))):
+        x = ldl.factor(A).solve(b)
+        assert ldl.backend == "cholmod" and ldl.symbolic == sym + 1  # one analysis
+        dense = np.linalg.solve(A.toarray(), b)
+        assert np.allclose(x, dense, rtol=1e-8, atol=1e-12)
+        assert np.allclose(only_qdldl.factor(A).solve(b), dense, rtol=1e-8, atol=1e-12)
+        assert only_qdldl.backend == "qdldl"
+    far = sp.csc_matrix(([0.1, 0.1], ([0, n - 2], [n - 2, 0])), shape=(n, n))
+    assert heavy[0, n - 2] == 0.0
+    wide = (heavy + far).tocsc()
+    x = ldl.factor(wide).solve(b)
+    assert ldl.backend == "cholmod" and ldl.symbolic == sym + 2
+    assert np.allclose(x, np.linalg.solve(wide.toarray(), b), rtol=1e-8, atol=1e-12)
+    with pytest.raises(RuntimeError, match="CHOLMOD"):
+        ldl.factor(-heavy)
+    assert np.allclose(ldl.factor(heavy).solve(b), np.linalg.solve(heavy.toarray(), b))
+    # a mesh-like matrix fills in little: QDLDL throughout
+    light = PatternLDL()
+    for A in (lap, 3.0 * lap):
+        bl = rng.normal(size=A.shape[0])
+        assert np.allclose(light.factor(A).solve(bl), np.linalg.solve(A.toarray(), bl))
+        assert light.backend == "qdldl" and not light._heavy
