@@ -48,12 +48,23 @@ def machine() -> str:
         mem = f", {kb / 1024**2:.0f} GB memory"
     except (OSError, AttributeError):
         pass
+    from importlib.metadata import PackageNotFoundError, version
+
     import numpy
     import scipy
 
+    from .sparse import cholmod_module
+
+    try:  # the optimizer's heavily filled factors go to CHOLMOD when it is installed
+        solvers = f"QDLDL {version('qdldl')}"
+        if cholmod_module() is not None:
+            solvers += f" and CHOLMOD (scikit-sparse {version('scikit-sparse')})"
+    except PackageNotFoundError:
+        solvers = "QDLDL"
     return (
         f"{cpu}, {os.cpu_count()} cores{mem}; {platform.system()} {platform.release()}; "
-        f"Python {platform.python_version()}, NumPy {numpy.__version__}, SciPy {scipy.__version__}"
+        f"Python {platform.python_version()}, NumPy {numpy.__version__}, SciPy {scipy.__version__}, "
+        f"{solvers}"
     )
 
 
@@ -401,8 +412,8 @@ def format_run_table(rows: list[dict]) -> str:
         "",
         f"Machine: {machine()}. Run: `fabshell bench run` on {time.strftime('%Y-%m-%d')}, one child "
         "process per row, rows one after another, default time budget of the search "
-        "(`max_seconds` = 120 s) and default `workers` (one per core: single merges are tried two "
-        "at a time here).",
+        "(`max_seconds` = 120 s) and default `workers` (one per core: single merges are tried "
+        "in two worker processes here).",
         "",
         "### fabshell's defaults beside the paper",
         "",
