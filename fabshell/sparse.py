@@ -248,6 +248,8 @@ class PatternLDL:
 
     def solve(self, b: np.ndarray) -> np.ndarray:
         if self._last_super:
+            if self._super is None:
+                raise RuntimeError("PatternLDL.solve after a failed factorisation")
             return self._super(np.asarray(b, float))
         if self._solver is None:
             raise RuntimeError("PatternLDL.solve before factor")

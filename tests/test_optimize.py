@@ -383,6 +383,8 @@ def test_pattern_ldl_hands_heavily_filled_factors_to_cholmod(rng):
     assert np.allclose(x, np.linalg.solve(wide.toarray(), b), rtol=1e-8, atol=1e-12)
     with pytest.raises(RuntimeError, match="CHOLMOD"):
         ldl.factor(-heavy)
+    with pytest.raises(RuntimeError, match="failed factorisation"):
+        ldl.solve(b)  # nothing stale is solved with
     assert np.allclose(ldl.factor(heavy).solve(b), np.linalg.solve(heavy.toarray(), b))
     # a mesh-like matrix fills in little: QDLDL throughout
     light = PatternLDL()
