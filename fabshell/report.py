@@ -129,7 +129,11 @@ def plot_search_curves(man: dict, path: Path) -> None:
     fig.suptitle(
         f"{man['case']}: every k the search tried"
         + (f" ({unmeasured} attempts without measured solids not shown" if unmeasured else "")
-        + (f"; {on_vertices} failed on their vertices: surface only" if on_vertices else "")
+        + (
+            f"; of them {on_vertices} failed on their vertices: surface panel"
+            if on_vertices
+            else ""
+        )
         + (")" if unmeasured else "")
     )
     _save(plt, fig, path)
@@ -304,7 +308,7 @@ def summary_markdown(man: dict, images: list[str]) -> str:
         f"- {len(man['search'])} attempts recorded (see `search_curves.png`; "
         f"{sum(not _measured(r) for r in man['search'])} of them without measured solids — "
         "given up early, failed on their vertices alone, or with degenerate elements — and "
-        "not plotted).",
+        "not plotted, except those failed on their vertices, on the surface panel).",
         "",
         "## Molds and production batches",
         "",
