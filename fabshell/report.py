@@ -126,16 +126,13 @@ def plot_search_curves(man: dict, path: Path) -> None:
         not _measured(r) and "surface_deviation_m" in (r.get("metrics") or {})
         for r in man["search"]
     )
-    fig.suptitle(
-        f"{man['case']}: every k the search tried"
-        + (f" ({unmeasured} attempts without measured solids not shown" if unmeasured else "")
-        + (
-            f"; of them {on_vertices} failed on their vertices: surface panel"
-            if on_vertices
-            else ""
-        )
-        + (")" if unmeasured else "")
-    )
+    note = ""
+    if unmeasured:
+        note = f"\n({unmeasured} attempts without measured solids, not shown"
+        if on_vertices:
+            note += f" but for the {on_vertices} failed on their vertices, on the surface panel"
+        note += ")"
+    fig.suptitle(f"{man['case']}: every k the search tried{note}")
     _save(plt, fig, path)
 
 
