@@ -22,6 +22,11 @@ from .geometry import (
 )
 from .mesh import QuadMesh
 
+# Non-degeneracy (SPEC §7): each face keeps at least this share of its
+# planarized area, and turns at most this far from the design surface's normal.
+MIN_AREA_RATIO = 0.5
+MAX_ORIENTATION_RAD = 0.5
+
 # Faces of an element, outward, as vertex indices into its 8 vertices
 # (bottom 0-3, top 4-7; the bottom runs counter-clockwise about the outward
 # normal n, so the bottom face is reversed).
@@ -168,7 +173,9 @@ class Metrics:
         """Faces flipped away from the surface normal or shrunk below half their area,
         or solids with a folded face (see :func:`folded_solids`)."""
         return not (
-            self.orientation_rad.passed and self.area_ratio_min >= 0.5 and self.folded_solids == 0
+            self.orientation_rad.passed
+            and self.area_ratio_min >= MIN_AREA_RATIO
+            and self.folded_solids == 0
         )
 
     @property
@@ -216,7 +223,7 @@ class Metrics:
             "orientation_max_rad": self.orientation_rad.value,
             "orientation_tolerance_rad": self.orientation_rad.tolerance,
             "area_ratio_min": self.area_ratio_min,
-            "area_ratio_tolerance": 0.5,
+            "area_ratio_tolerance": MIN_AREA_RATIO,
             "folded_solids": self.folded_solids,
             "pass": not self.degenerate,
         }
@@ -244,7 +251,7 @@ class VertexMetrics:
             for name in ("surface_deviation_m", "planarity_mm")
             if not getattr(self, name).passed
         ]
-        if not self.orientation_rad.passed or self.area_ratio_min < 0.5:
+        if not self.orientation_rad.passed or self.area_ratio_min < MIN_AREA_RATIO:
             bad.append("degenerate faces")
         return bad
 
@@ -288,7 +295,7 @@ def measure_vertices(
     return VertexMetrics(
         surface_deviation_m=MetricValue(float(vertex_distance_m.max()), tolerances.surface_m, "m"),
         planarity_mm=MetricValue(float(planarity.max() * 1e3), tolerances.planar_mm, "mm"),
-        orientation_rad=MetricValue(float(orient.max()), 0.5, "rad"),
+        orientation_rad=MetricValue(float(orient.max()), MAX_ORIENTATION_RAD, "rad"),
         area_ratio_min=float(area_ratio.min()),
     )
 

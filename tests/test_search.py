@@ -70,21 +70,19 @@ def test_final_pass_stream_reads_results_in_order():
     s2._pool = None
 
 
-def test_a_failed_small_batch_reads_its_groups_run_ahead():
-    """A failed batch of two groups goes on with one of them alone from the same
-    geometry; with workers, both were started alone while the batch was optimized,
-    and the one the split needs is read instead of optimized again: the same
-    attempts, outcomes and state as one process making them in turn."""
+def _split_in_one_and_two_processes(first_pairs: int, n_groups: int) -> dict:
+    """``_try_groups`` on a batch of the ``first_pairs`` nearest pairs and the least
+    alike, ``n_groups`` groups, with 1 and with 2 workers: workers -> (new, ok,
+    bad, records, groups)."""
     out = {}
     for workers in (1, 2):
         s = _search(workers)
         s.deadline = float("inf")
         s.failed, s.tries, s.missed_by, s.version = {}, {}, {}, 0
         st = s.initial_state()
-        # the nearest pair (it works alone) and the least alike (it fails)
-        order = [s.candidates(st, {}, 2)[0]] + s.candidates(st, {}, st.k - 1)[::-1]
-        groups = s._disjoint_groups(st, order, 2)
-        assert len(groups) == 2
+        order = s.candidates(st, {}, 2)[:first_pairs] + s.candidates(st, {}, st.k - 1)[::-1]
+        groups = s._disjoint_groups(st, order, n_groups)
+        assert len(groups) == n_groups
         n0 = len(s.records)
         try:
             new, ok, bad = s._try_groups(st, groups, "test")
@@ -92,10 +90,19 @@ def test_a_failed_small_batch_reads_its_groups_run_ahead():
             if s._pool is not None:
                 s._pool.shutdown()
                 s._pool = None
-        recs = s.records[n0:]
         assert s._ahead == {}
-        out[workers] = (new, ok, bad, recs)
-    (new1, ok1, bad1, recs1), (new2, ok2, bad2, recs2) = out[1], out[2]
+        out[workers] = (new, ok, bad, s.records[n0:], groups)
+    return out
+
+
+def test_a_failed_small_batch_reads_its_groups_run_ahead():
+    """A failed batch of two groups goes on with one of them alone from the same
+    geometry; with workers, both were started alone while the batch was optimized,
+    and the one the split needs is read instead of optimized again: the same
+    attempts, outcomes and state as one process making them in turn."""
+    # the nearest pair (it works alone) and the least alike (it fails)
+    out = _split_in_one_and_two_processes(1, 2)
+    (new1, ok1, bad1, recs1, _), (new2, ok2, bad2, recs2, _) = out[1], out[2]
     assert (ok1, bad1) == (ok2, bad2) and ok1 >= 1 and bad1 >= 1
     assert [(r.k, r.feasible, r.merges) for r in recs1] == [
         (r.k, r.feasible, r.merges) for r in recs2
@@ -115,25 +122,10 @@ def test_a_failed_large_batch_reads_its_first_half_run_ahead():
     geometry; with workers that half was optimized as a batch in a worker while
     the whole was, and is read (with the violations its split needs) instead of
     optimized again: the same attempts, outcomes and state as one process."""
-    out = {}
-    for workers in (1, 2):
-        s = _search(workers)
-        s.deadline = float("inf")
-        s.failed, s.tries, s.missed_by, s.version = {}, {}, {}, 0
-        st = s.initial_state()
-        # the two nearest pairs, then the least alike: 4 groups, 7 merges, too many
-        order = s.candidates(st, {}, 2)[:2] + s.candidates(st, {}, st.k - 1)[::-1]
-        groups = s._disjoint_groups(st, order, 4)
-        assert len(groups) == 4
-        n0 = len(s.records)
-        try:
-            new, ok, bad = s._try_groups(st, groups, "test")
-        finally:
-            if s._pool is not None:
-                s._pool.shutdown()
-                s._pool = None
-        out[workers] = (new, ok, bad, s.records[n0:])
-    (new1, ok1, bad1, recs1), (new2, ok2, bad2, recs2) = out[1], out[2]
+    # the two nearest pairs, then the least alike: 4 groups, 7 merges, too many
+    out = _split_in_one_and_two_processes(2, 4)
+    groups = out[2][4]
+    (new1, ok1, bad1, recs1, _), (new2, ok2, bad2, recs2, _) = out[1], out[2]
     assert (ok1, bad1) == (ok2, bad2) and ok1 >= 1 and bad1 >= 1
     assert [(r.k, r.feasible, r.merges) for r in recs1] == [
         (r.k, r.feasible, r.merges) for r in recs2
