@@ -252,6 +252,9 @@ def run_one(name: str, variant: str, max_seconds: str = "") -> dict:
         "search_s": r.timings_s["search"],
         "total_s": total,
         "t_to_orbits_0_75": reached(int(0.75 * N / g)),
+        # when the final k's first final pass (each set with its 2 nearest) was complete:
+        # the search's time to establish k_min (None: the budget ended before)
+        "t_established": next(iter(r.search.extra["final_pass"]["complete_at_s"].values()), None),
         "timeline": sorted(
             ((int(kk), round(tt, 2)) for kk, tt in first.items()), key=lambda p: p[1]
         ),
@@ -422,8 +425,8 @@ def format_run_table(rows: list[dict]) -> str:
         "",
         "| case | N | N/g | l_avg m (paper) | k (paper) | k / (N/g) | volume spread (paper) | congruence mm | "
         "facing rad (paper) | surface m (paper) | planarity mm | largest/smallest (paper) | search s | "
-        "s to k <= 0.75 N/g | total s | paper min |",
-        "|---|---:|---:|---|---|---:|---|---:|---|---|---:|---|---:|---:|---:|---:|",
+        "s to k <= 0.75 N/g | s to k_min established | total s | paper min |",
+        "|---|---:|---:|---|---|---:|---|---:|---|---|---:|---|---:|---:|---:|---:|---:|",
     ]
     for c in cases:
         r = by.get((c, "default"))
@@ -436,13 +439,16 @@ def format_run_table(rows: list[dict]) -> str:
             return f" ({format(p[key], fmt)})" if key in p else ""
 
         t75 = "-" if r["t_to_orbits_0_75"] is None else f"{r['t_to_orbits_0_75']:.1f}"
+        t_est = r.get("t_established")
+        t_est = "not within budget" if t_est is None else f"{t_est:.1f}"
         lines.append(
             f"| {c} | {r['N']} | {r['orbits']} | {r['l_avg_m']:.3f}{pp('l_avg_m', '.3f')} | "
             f"{r['k']}{pp('k_min', 'd')} | {r['k'] / r['orbits']:.2f} | {r['volume_spread']:.4f}{pp('volume_spread', '.3f')} | "
             f"{r['congruence_mm']:.3f} | {r['facing_rad']:.4f}{pp('facing_deviation_rad', '.3f')} | "
             f"{r['surface_m']:.4f}{pp('surface_deviation_m', '.3f')} | {r['planarity_mm']:.3f} | "
             f"{r['largest']}/{r['smallest']}" + (f" ({max(ps)}/{min(ps)})" if ps else "") + " | "
-            f"{r['search_s']:.1f} | {t75} | {r['total_s']:.1f} | {p.get('runtime_min', '-')} |"
+            f"{r['search_s']:.1f} | {t75} | {t_est} | {r['total_s']:.1f} | "
+            f"{p.get('runtime_min', '-')} |"
         )
     lines += [
         "",

@@ -27,6 +27,8 @@ class LMResult:
     evaluations: int
     stopped: str
     seconds: float
+    mu: float = 0.0  # the damping at the end (a next run on the same problem may start there)
+    rejected: int = 0  # trial steps rejected (each cost a factorisation and a residual)
 
 
 def levenberg_marquardt(
@@ -56,6 +58,7 @@ def levenberg_marquardt(
     r = fun(z)
     cost = 0.5 * float(r @ r)
     mu = mu0
+    rejected = 0
     evals = 1
     stall = 0
     it = 0
@@ -82,6 +85,7 @@ def levenberg_marquardt(
                 step = -ldl.factor(A).solve(g)
             except RuntimeError:
                 mu *= 10
+                rejected += 1
                 continue
             zn = z + step
             rn = fun(zn)
@@ -94,6 +98,7 @@ def levenberg_marquardt(
                 accepted = True
                 stall = stall + 1 if rel < 1e-6 else 0
                 break
+            rejected += 1
             mu *= 4.0
         if progress:
             progress(f"least squares: iteration {it}, cost {cost:.4g}")
@@ -112,4 +117,4 @@ def levenberg_marquardt(
     else:
         if done is not None and done(z, r):
             stopped = "tolerances met"
-    return LMResult(z, cost, it, evals, stopped, time.perf_counter() - t0)
+    return LMResult(z, cost, it, evals, stopped, time.perf_counter() - t0, mu, rejected)

@@ -110,6 +110,8 @@ class OptimizeOptions:
         2  # a round ends when the worst violation has not fallen for this many steps
     )
     lsq_surface_pull: float = 0.3  # weight of d / tol_surface in least squares (the role of F_a)
+    lm_mu0: float = 1e-3  # the first round's damping (x the diagonal of J^T J)
+    lm_carry_mu: bool = False  # a round starts at the damping the round before ended at
     ks_rho: float = 60.0
     w_similarity: float = 1.0
     w_approximation: float = 0.5
@@ -141,6 +143,9 @@ class OptimizeResult:
     status: str
     z: np.ndarray = field(repr=False, default=None)
     gave_up: str | None = None  # why the least squares gave up early (None: they did not)
+    # with a give-up schedule: (step, how many times the least infeasible point so far
+    # missed a reported tolerance) after each least-squares step (the schedule's measure)
+    least_excess: tuple[tuple[int, float], ...] = ()
 
 
 def _half_fold_means(slot: np.ndarray, phi: np.ndarray, count: np.ndarray, n: int) -> np.ndarray:
@@ -874,10 +879,12 @@ def optimize(
     # the least, over the points so far, of the largest worst / limit: how many
     # times the least infeasible point missed a reported tolerance
     least_excess, least_worst = excess(w0, limits), w0
+    excess_steps: list[tuple[int, float]] = []
     gave_up = None
     # one factorisation object for every round: the pattern of J^T J changes
     # only where hinges switch on, so most steps are numeric refactorisations
     ldl = PatternLDL()
+    mu0 = p.opt.lm_mu0
     # Rounds of least squares.  A round ends when the largest scaled violation
     # stops falling (least squares minimises the sum, not the max); then the
     # blocks still violated weigh three times more (reweighted least squares
@@ -894,6 +901,7 @@ def optimize(
                 if e < least_excess:
                     least_excess, least_worst = e, w
                 steps = done_before + it
+                excess_steps.append((steps, least_excess))
                 for after, times in p.opt.give_up_schedule:
                     if steps >= after and least_excess > times:
                         gave_up = _give_up_reason(steps, times, least_worst, limits)
@@ -908,12 +916,15 @@ def optimize(
             done=lambda zz, rr: p.feasible(zz),
             ldl=ldl,
             give_up=stalled,
+            mu0=mu0,
             max_iterations=p.opt.lm_iterations,
             max_seconds=max(p.opt.max_seconds - (time.perf_counter() - t0), 1.0),
             progress=progress,
         )
         z = lm.z
         lm_iterations += lm.iterations
+        if p.opt.lm_carry_mu:
+            mu0 = max(lm.mu, p.opt.lm_mu0)
         if gave_up is not None:
             break
         worst = p.worst(z)
@@ -958,6 +969,7 @@ def optimize(
         status=status,
         z=z,
         gave_up=gave_up,
+        least_excess=tuple(excess_steps),
     )
 
 

@@ -188,19 +188,19 @@ def give_up_limits(params: RunParameters, tol: InternalTolerances) -> tuple[tupl
 _WORKER_SEARCH = None
 
 
-def _attempt_in_worker(st: SearchState, pairs, note: str):
-    """One attempt in a worker: (new state or None, its record)."""
+def _attempt_in_worker(st: SearchState, pairs, note: str, mu0: float | None = None):
+    """One attempt in a worker: (new state or None, its records)."""
     s = _WORKER_SEARCH
     s.progress = None  # only the parent reports progress
     s.records = []
     s.restore_projection_starts()
-    new, _, _ = s.attempt(st, pairs, note, give_up=True)
-    return new, s.records[-1]
+    new, _, _ = s.attempt(st, pairs, note, give_up=True, mu0=mu0)
+    return new, list(s.records)
 
 
 def _batch_in_worker(st: SearchState, groups: list, note: str):
     """A batch of merge groups in a worker, optimized to the end as a batch is:
-    (new state or None, its record, the indices into its flat pairs that
+    (new state or None, its records, the indices into its flat pairs that
     :meth:`MergeSearch.implicated` finds violated, or None when kept)."""
     s = _WORKER_SEARCH
     s.progress = None
@@ -209,7 +209,7 @@ def _batch_in_worker(st: SearchState, groups: list, note: str):
     flat = [g for grp in groups for g in grp]
     new, _, (prob, res, a) = s.attempt(st, flat, note)
     bad_flat = None if new is not None else s.implicated(st, prob, res, a, flat)
-    return new, s.records[-1], bad_flat
+    return new, list(s.records), bad_flat
 
 
 class MergeSearch:
@@ -524,7 +524,13 @@ class MergeSearch:
 
     # ----------------------------------------------------------- attempts
     def attempt(
-        self, st: SearchState, pairs, note: str, thorough: bool = False, give_up: bool = False
+        self,
+        st: SearchState,
+        pairs,
+        note: str,
+        thorough: bool = False,
+        give_up: bool = False,
+        mu0: float | None = None,
     ):
         """Merge ``pairs`` and optimize from ``st``; returns (new state or None, metrics, result).
 
@@ -535,6 +541,9 @@ class MergeSearch:
         which needs the point optimized to the end (on c2-3072, batches given up
         after three steps had violations everywhere, and the split kept one merge
         where the full optimization let it keep 42).
+
+        ``mu0``: the least squares' first damping, if not the options' (the
+        heavier damping of the final pass's second try of its near misses).
 
         The metrics returned: None for an attempt given up (not measured) or
         with degenerate elements, the :class:`VertexMetrics` for one whose
@@ -556,11 +565,17 @@ class MergeSearch:
             )
         elif not give_up:
             prob.opt = replace(self.opt, give_up_schedule=())
+        if mu0 is not None:
+            prob.opt = replace(prob.opt, lm_mu0=mu0, lm_carry_mu=True)
         z0 = prob.initial_z()
         prefix = f"k search: k = {a.k} ({note.strip() or 'attempt'}): "
-        res = optimize(
-            prob, z0, None if self.progress is None else (lambda m: self.progress(prefix + m))
-        )
+        progress = None if self.progress is None else (lambda m: self.progress(prefix + m))
+        res = optimize(prob, z0, progress)
+        return self._conclude(pairs, lab, perm, prob, res, a, note, t)
+
+    def _conclude(self, pairs, lab, perm, prob, res, a, note: str, t: float):
+        """Record and judge the optimized point ``res`` of an attempt (:meth:`attempt`'s
+        return value); ``t``: when its optimization began."""
         if res.gave_up:
             # Given up: every point the least squares reached missed a reported
             # tolerance by more than the schedule allows, so the attempt is
@@ -841,6 +856,14 @@ class MergeSearch:
         n_final = sum(
             1 for c in final if self.failed.get(self._pair_key(st, c), -1) == self.version
         )
+        n_heavy = sum(
+            1 for c in final if self.heavy_failed.get(self._pair_key(st, c), -1) == self.version
+        )
+        again = (
+            f" (the {n_heavy} near misses among them a second time, with a heavier damping)"
+            if n_heavy
+            else ""
+        )
         every_pair = self.reach >= st.k - 1
         reach = (
             "every pair of sets"
@@ -849,6 +872,18 @@ class MergeSearch:
         )
         a = self.assignment(st.orbit_label, st.orbit_perm)
         metrics, ms = self.measure(st.x, a, st.slot_bevels, chord=True)
+        # seconds since the search began at which the final geometry's pass was
+        # complete, per reach (the first: the time the search established k_min)
+        passes = (
+            {r: t for r, t in self.pass_complete.items() if r != "k"}
+            if self.pass_complete.get("k") == st.k
+            else {}
+        )
+        when = ""
+        if passes:
+            r0 = min(passes)
+            scope = "every pair of sets" if r0 >= st.k - 1 else f"each set with its {r0} nearest"
+            when = f"the pass of {scope} was complete {passes[r0]:.1f} s into the search"
         if not metrics.feasible:
             est = (
                 f"no k met every tolerance: even one set per symmetry orbit (k = N/g = "
@@ -861,7 +896,8 @@ class MergeSearch:
             est = (
                 f"time budget of {budget:.0f} s reached at k = {st.k} (feasible): k_min <= {st.k}; "
                 f"{n_final} of the {n_cand} candidate merges to k = {st.k - 1} ({reach}) were "
-                "tried from the final geometry, all infeasible; the rest were not tried"
+                f"tried from the final geometry{again}, all infeasible; the rest were not tried"
+                + (f" ({when}, none of its merges met every tolerance)" if when else "")
             )
             if self.warm_start and self.warm_start["used"]:
                 est += f" (merged on from {origin})"
@@ -874,8 +910,8 @@ class MergeSearch:
             est = (
                 f"k_min = {st.k}, reached by merging from {origin} "
                 f"in {rounds} rounds; at k = {st.k} every one of the {n_final} candidate "
-                f"merges to k = {st.k - 1} ({reach}) was tried from the final geometry and none "
-                "met every tolerance (the smallest k of this search: "
+                f"merges to k = {st.k - 1} ({reach}) was tried from the final geometry{again} and "
+                f"none met every tolerance ({when}; the smallest k of this search: "
                 + ("no merge of two of its sets works from this geometry; " if every_pair else "")
                 + "other partitions into fewer sets are not ruled out)"
             )
@@ -883,6 +919,10 @@ class MergeSearch:
             "reach": "all" if every_pair else self.reach,
             "candidates": n_cand,
             "tried_infeasible": n_final,
+            "near_misses_retried_infeasible": n_heavy,
+            "complete_at_s": {
+                ("all" if r >= st.k - 1 else str(r)): round(t, 3) for r, t in passes.items()
+            },
         }
         return SearchResult(
             state=st,
@@ -911,7 +951,12 @@ class MergeSearch:
         # pair key -> how far the last attempt of that single merge missed (the
         # largest optimizer violation in units of the reported tolerances; 0 kept)
         self.missed_by: dict = {}
+        # single merges measured and failed (near misses), and those the heavier
+        # damping failed too: pair key -> version, as ``failed``
+        self.near_miss: dict = {}
+        self.heavy_failed: dict = {}
         self.version = 0
+        self.pass_complete: dict = {}  # {"k": k, reach: seconds} of the last final passes
         batch = max(2, st.k // 8)
         rounds = 0
         streak = 0  # failed attempts since the last success
@@ -937,6 +982,25 @@ class MergeSearch:
                     ],
                 )
                 if not todo:
+                    # the near misses once more with a heavier damping, whose shorter
+                    # first steps stay nearer the start (c2-3072 at k = 380: of 100
+                    # final-pass merges, 95 near misses; 18 of them kept this way,
+                    # none of the five others, docs/optimizer.md)
+                    todo = [
+                        c
+                        for c in self.candidates(st, {}, self.reach)
+                        if self.near_miss.get(key := self._pair_key(st, c), -1) == self.version
+                        and self.heavy_failed.get(key, -1) != self.version
+                    ]
+                    heavy = True
+                else:
+                    heavy = False
+                if not todo:
+                    # when this geometry's pass at this reach was complete (seconds since
+                    # the search began): at the end, the time k_min was established
+                    if self.pass_complete.get("k") != st.k:
+                        self.pass_complete = {"k": st.k}
+                    self.pass_complete.setdefault(self.reach, time.perf_counter() - self.t0)
                     if self.reach >= st.k - 1:
                         break
                     # time is left: widen the test, up to every pair of sets
@@ -950,7 +1014,13 @@ class MergeSearch:
                 stop = self.deadline
                 if switch is not None and st.k > switch[1]:  # not yet switch[0] (loop top)
                     stop = min(stop, switch[0])
-                new, _ = self._attempt_stream(st, todo, f"final pass ({self.reach} nearest)", stop)
+                new, _ = self._attempt_stream(
+                    st,
+                    todo,
+                    f"final pass ({self.reach} nearest)" + (", heavier damping" if heavy else ""),
+                    stop,
+                    mu0=self.near_miss_mu0 if heavy else None,
+                )
                 if new is None:
                     continue
                 st, verifying, streak, batch = new, False, 0, 2
@@ -994,6 +1064,9 @@ class MergeSearch:
 
     max_tries = 3
     max_streak = 12
+    # the least squares' first damping (x the diagonal of J^T J; the options' is
+    # 1e-3) in the final pass's second try of its near misses
+    near_miss_mu0 = 1.0
     verify_neighbors = 2
     # A single merge's attempt is given up when, after 2 least-squares steps,
     # every point so far missed some reported tolerance more than 6 times, after
@@ -1053,19 +1126,36 @@ class MergeSearch:
                 break
         return groups
 
-    def _attempt_each(self, st: SearchState, groups: list, note: str) -> SearchState | None:
+    def _attempt_each(
+        self, st: SearchState, groups: list, note: str, mu0: float | None = None
+    ) -> SearchState | None:
         """Try each merge group (a pair and its mirror image) alone from ``st`` in this
         process, in order, up to the first feasible one; the infeasible ones are
         marked failed.  (Several processes: :meth:`_attempt_stream`.)"""
         for grp in groups:
-            new, _, _ = self.attempt(st, grp, note, give_up=True)
-            self.missed_by[self._pair_key(st, grp[0])] = self._missed(new, self.records[-1])
+            new, _, _ = self.attempt(st, grp, note, give_up=True, mu0=mu0)
+            self._outcome(st, grp, new, self.records[-1], mu0)
             if new is not None:
                 self.version += 1
                 call(self.progress, f"k search: k = {new.k} feasible")
                 return new
-            self._fail(st, grp[0])
         return None
+
+    def _outcome(self, st: SearchState, grp: list, new, rec: SearchRecord, mu0) -> None:
+        """Book a single merge's attempt from ``st``: how far it missed, and when it
+        failed, that it did (with the default damping; a near miss, measured and
+        failed, is offered to the heavier damping's pass) or, with ``mu0``, that the
+        heavier damping failed too."""
+        key = self._pair_key(st, grp[0])
+        if mu0 is not None:
+            if new is None:
+                self.heavy_failed[key] = self.version
+            return
+        self.missed_by[key] = self._missed(new, rec)
+        if new is None:
+            self._fail(st, grp[0])
+            if "surface_deviation_m" in rec.metrics:  # measured: not given up
+                self.near_miss[key] = self.version
 
     def _attempt_stream(
         self,
@@ -1075,12 +1165,14 @@ class MergeSearch:
         stop: float,
         resolve: bool = False,
         ahead: int | None = None,
+        mu0: float | None = None,
     ) -> tuple[SearchState | None, int]:
         """Try each candidate merge (with its mirror image) alone from ``st``, in order,
         until one is feasible or the clock passes ``stop``; returns that state (or
         None) and how many failed before it.  ``resolve``: recompute each pair's
         correspondence for ``st`` first (as a round does); ``ahead``: attempts in
-        flight (default three per worker).
+        flight (default three per worker); ``mu0``: the attempts' first damping
+        (:meth:`attempt`; the near misses' pass).
 
         The final pass, and a round's single merges: in the worker processes, a
         few attempts ahead of the one whose result is read next, so that a
@@ -1100,7 +1192,7 @@ class MergeSearch:
             for c in cands:
                 if time.perf_counter() > stop:
                     break
-                new = self._attempt_each(st, [group(c)], note)
+                new = self._attempt_each(st, [group(c)], note, mu0)
                 if new is not None:
                     return new, failed
                 failed += 1
@@ -1119,19 +1211,18 @@ class MergeSearch:
                 if c is None:
                     return
                 grp = group(c)
-                pending.append((grp, pool.submit(_attempt_in_worker, st, grp, note)))
+                pending.append((grp, pool.submit(_attempt_in_worker, st, grp, note, mu0)))
 
         submit()
         winner = None
         while pending:
             grp, future = pending.popleft()
-            new, rec = future.result()
-            self.records.append(rec)
-            self.missed_by[self._pair_key(st, grp[0])] = self._missed(new, rec)
+            new, recs = future.result()
+            self.records.extend(recs)
+            self._outcome(st, grp, new, recs[-1], mu0)
             if new is not None:
                 winner = new
                 break
-            self._fail(st, grp[0])
             failed += 1
             submit()
         for _, future in pending:  # not read: cancelled, or left to finish unread
@@ -1188,10 +1279,12 @@ class MergeSearch:
         if ahead is not None:
             # tried in a worker while the batch it came from was optimized
             ahead_note, future = ahead
-            new, rec, *more = future.result()
+            new, recs, *more = future.result()
             bad_flat = more[0] if more else None
-            rec = replace(rec, note=rec.note.replace(ahead_note, note + ", run ahead", 1))
-            self.records.append(rec)
+            self.records.extend(
+                replace(rec, note=rec.note.replace(ahead_note, note + ", run ahead", 1))
+                for rec in recs
+            )
         else:
             if self.workers > 1 and len(groups) in (2, 3):
                 h = len(groups) // 2
@@ -1207,7 +1300,7 @@ class MergeSearch:
             call(self.progress, f"k search: k = {new.k} feasible")
             return new, len(groups), 0
         if len(groups) == 1:
-            self._fail(st, groups[0][0])
+            self._outcome(st, groups[0], None, self.records[-1], None)
             return st, 0, 1
         if bad_flat is None:
             prob, res, a = info

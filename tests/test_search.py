@@ -172,6 +172,47 @@ def test_search_with_time_left_tries_every_pair_of_sets():
     after = r.records[last + 1 :]  # every attempt after the last merge kept fails
     assert any(rec.note.startswith("final pass") for rec in after)
     assert not any(rec.feasible for rec in after)
+    # the passes at the final k widened 2 -> 4 -> ... -> every pair; each was complete
+    # after its own attempts and before the next one's first, the last after all
+    done = fp["complete_at_s"]
+    assert list(done)[0] == "2" and list(done)[-1] == "all"
+    assert list(done.values()) == sorted(done.values())
+
+    def times(reach):
+        return [rec.at_s for rec in after if rec.note.startswith(f"final pass ({reach} nearest)")]
+
+    for reach, t in done.items():
+        if reach != "all":
+            nxt = times(min(2 * int(reach), r.k - 1))
+            assert max(times(reach), default=0.0) <= t < min(nxt, default=float("inf"))
+    assert max(rec.at_s for rec in r.records) <= done["all"] <= r.seconds
+    assert f"each set with its 2 nearest was complete {done['2']:.1f} s" in r.established
+
+
+def test_final_pass_tries_its_near_misses_again_with_a_heavier_damping():
+    """c2-192 (one process): at the final k every merge measured and failed on the
+    final geometry (a near miss, not given up) was tried a second time with the
+    heavier damping and failed; no other merge was; the package's count says so."""
+    planar = formfound("c2-192").planar.mesh
+    sym = detect_symmetry(planar)
+    planar = symmetrize(planar, sym)
+    s = MergeSearch(planar, build_design_surface(planar), sym, RunParameters(workers=1))
+    r = s.run()
+    assert r.feasible and r.extra["final_pass"]["reach"] == "all"
+    last = max(i for i, rec in enumerate(r.records) if rec.feasible)
+    after = r.records[last + 1 :]
+    heavy = [rec for rec in after if "heavier damping" in rec.note]
+    assert heavy and all(rec.note.startswith("final pass") for rec in heavy)
+    assert not any(rec.feasible for rec in after)
+    # the near misses of this geometry (single merges measured and failed, in the
+    # rounds or the final pass) are the merges the heavier damping tried, once each
+    now = {key for key, v in s.near_miss.items() if v == s.version}
+    assert now == {key for key, v in s.heavy_failed.items() if v == s.version}
+    assert len(now) == len(heavy) == r.extra["final_pass"]["near_misses_retried_infeasible"]
+    measured = [rec for rec in after if rec.metrics and "heavier damping" not in rec.note]
+    final = [rec for rec in measured if rec.note.startswith("final pass")]
+    assert len(final) <= len(now) <= len(measured)
+    assert f"the {len(now)} near misses among them a second time" in r.established
 
 
 def test_a_merge_is_kept_on_the_measured_tolerances_not_the_internal_targets():
