@@ -2,8 +2,9 @@
 
 Each step solves ``(J^T J + mu D) dz = -J^T r`` (``D`` the diagonal of
 ``J^T J``, Marquardt's scaling) with a sparse LDL^T factorisation, refactorised
-on one pattern from step to step; ``mu`` shrinks after a successful step and
-grows after a rejected one.  On a problem whose
+on one pattern from step to step; ``mu`` starts at ``mu0``, shrinks (/3) after
+a successful step and grows (x4) after a rejected one; the result says where
+it ended and how many trial steps were rejected.  On a problem whose
 residuals can all reach zero it converges quadratically, which is what the
 congruence equations of a merge are when the merge is possible.
 """
