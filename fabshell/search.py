@@ -859,11 +859,8 @@ class MergeSearch:
         n_heavy = sum(
             1 for c in final if self.heavy_failed.get(self._pair_key(st, c), -1) == self.version
         )
-        again = (
-            f" (the {n_heavy} near misses among them a second time, with a heavier damping)"
-            if n_heavy
-            else ""
-        )
+        misses = "the one near miss" if n_heavy == 1 else f"the {n_heavy} near misses"
+        again = f" ({misses} among them a second time, with a heavier damping)" if n_heavy else ""
         every_pair = self.reach >= st.k - 1
         reach = (
             "every pair of sets"

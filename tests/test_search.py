@@ -212,7 +212,8 @@ def test_final_pass_tries_its_near_misses_again_with_a_heavier_damping():
     measured = [rec for rec in after if rec.metrics and "heavier damping" not in rec.note]
     final = [rec for rec in measured if rec.note.startswith("final pass")]
     assert len(final) <= len(now) <= len(measured)
-    assert f"the {len(now)} near misses among them a second time" in r.established
+    misses = "the one near miss" if len(now) == 1 else f"the {len(now)} near misses"
+    assert f"{misses} among them a second time, with a heavier damping" in r.established
 
 
 def test_a_merge_is_kept_on_the_measured_tolerances_not_the_internal_targets():
