@@ -1,6 +1,7 @@
 """The k search with merges tried side by side in worker processes."""
 
 import numpy as np
+import pytest
 from conftest import formfound
 
 from fabshell.metrics import VertexMetrics
@@ -189,15 +190,18 @@ def test_search_with_time_left_tries_every_pair_of_sets():
     assert f"each set with its 2 nearest was complete {done['2']:.1f} s" in r.established
 
 
-def test_final_pass_tries_its_near_misses_again_with_a_heavier_damping():
-    """c2-192 (one process): at the final k every merge measured and failed on the
-    final geometry (a near miss, not given up) was tried a second time with the
-    heavier damping and failed; no other merge was; the package's count says so."""
+@pytest.mark.parametrize("workers", [1, 2])
+def test_final_pass_tries_its_near_misses_again_with_a_heavier_damping(workers):
+    """c2-192 (in this process, and in two workers): at the final k every merge
+    measured and failed on the final geometry (a near miss, not given up) was tried
+    a second time with the heavier damping and failed; no other merge was; the
+    package's count says so."""
     planar = formfound("c2-192").planar.mesh
     sym = detect_symmetry(planar)
     planar = symmetrize(planar, sym)
-    s = MergeSearch(planar, build_design_surface(planar), sym, RunParameters(workers=1))
+    s = MergeSearch(planar, build_design_surface(planar), sym, RunParameters(workers=workers))
     r = s.run()
+    assert (workers > 1) == any("side by side" in rec.note for rec in r.records)
     assert r.feasible and r.extra["final_pass"]["reach"] == "all"
     last = max(i for i, rec in enumerate(r.records) if rec.feasible)
     after = r.records[last + 1 :]
