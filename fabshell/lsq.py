@@ -4,7 +4,7 @@ Each step solves ``(J^T J + mu D) dz = -J^T r`` (``D`` the diagonal of
 ``J^T J``, Marquardt's scaling) with a sparse LDL^T factorisation, refactorised
 on one pattern from step to step; ``mu`` starts at ``mu0``, shrinks (/3) after
 a successful step and grows (x4) after a rejected one; the result says where
-it ended and how many trial steps were rejected.  On a problem whose
+it ended.  On a problem whose
 residuals can all reach zero it converges quadratically, which is what the
 congruence equations of a merge are when the merge is possible.
 """
@@ -29,7 +29,6 @@ class LMResult:
     stopped: str
     seconds: float
     mu: float = 0.0  # the damping at the end (a next run on the same problem may start there)
-    rejected: int = 0  # trial steps rejected (each cost a factorisation and a residual)
 
 
 def levenberg_marquardt(
@@ -59,7 +58,6 @@ def levenberg_marquardt(
     r = fun(z)
     cost = 0.5 * float(r @ r)
     mu = mu0
-    rejected = 0
     evals = 1
     stall = 0
     it = 0
@@ -86,7 +84,6 @@ def levenberg_marquardt(
                 step = -ldl.factor(A).solve(g)
             except RuntimeError:
                 mu *= 10
-                rejected += 1
                 continue
             zn = z + step
             rn = fun(zn)
@@ -99,7 +96,6 @@ def levenberg_marquardt(
                 accepted = True
                 stall = stall + 1 if rel < 1e-6 else 0
                 break
-            rejected += 1
             mu *= 4.0
         if progress:
             progress(f"least squares: iteration {it}, cost {cost:.4g}")
@@ -118,4 +114,4 @@ def levenberg_marquardt(
     else:
         if done is not None and done(z, r):
             stopped = "tolerances met"
-    return LMResult(z, cost, it, evals, stopped, time.perf_counter() - t0, mu, rejected)
+    return LMResult(z, cost, it, evals, stopped, time.perf_counter() - t0, mu)

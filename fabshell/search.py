@@ -569,13 +569,9 @@ class MergeSearch:
             prob.opt = replace(prob.opt, lm_mu0=mu0, lm_carry_mu=True)
         z0 = prob.initial_z()
         prefix = f"k search: k = {a.k} ({note.strip() or 'attempt'}): "
-        progress = None if self.progress is None else (lambda m: self.progress(prefix + m))
-        res = optimize(prob, z0, progress)
-        return self._conclude(pairs, lab, perm, prob, res, a, note, t)
-
-    def _conclude(self, pairs, lab, perm, prob, res, a, note: str, t: float):
-        """Record and judge the optimized point ``res`` of an attempt (:meth:`attempt`'s
-        return value); ``t``: when its optimization began."""
+        res = optimize(
+            prob, z0, None if self.progress is None else (lambda m: self.progress(prefix + m))
+        )
         if res.gave_up:
             # Given up: every point the least squares reached missed a reported
             # tolerance by more than the schedule allows, so the attempt is
@@ -871,11 +867,7 @@ class MergeSearch:
         metrics, ms = self.measure(st.x, a, st.slot_bevels, chord=True)
         # seconds since the search began at which the final geometry's pass was
         # complete, per reach (the first: the time the search established k_min)
-        passes = (
-            {r: t for r, t in self.pass_complete.items() if r != "k"}
-            if self.pass_complete.get("k") == st.k
-            else {}
-        )
+        passes = self.pass_complete if self.pass_complete_k == st.k else {}
         when = ""
         if passes:
             r0 = min(passes)
@@ -953,7 +945,9 @@ class MergeSearch:
         self.near_miss: dict = {}
         self.heavy_failed: dict = {}
         self.version = 0
-        self.pass_complete: dict = {}  # {"k": k, reach: seconds} of the last final passes
+        # reach -> seconds: the final passes complete at k = pass_complete_k
+        self.pass_complete: dict = {}
+        self.pass_complete_k = -1
         batch = max(2, st.k // 8)
         rounds = 0
         streak = 0  # failed attempts since the last success
@@ -978,7 +972,8 @@ class MergeSearch:
                         if self.failed.get(self._pair_key(st, c), -1) != self.version
                     ],
                 )
-                if not todo:
+                heavy = not todo
+                if heavy:
                     # the near misses once more with a heavier damping, whose shorter
                     # first steps stay nearer the start (c2-3072 at k = 380: of 100
                     # final-pass merges, 95 near misses; 18 of them kept this way,
@@ -989,14 +984,11 @@ class MergeSearch:
                         if self.near_miss.get(key := self._pair_key(st, c), -1) == self.version
                         and self.heavy_failed.get(key, -1) != self.version
                     ]
-                    heavy = True
-                else:
-                    heavy = False
                 if not todo:
                     # when this geometry's pass at this reach was complete (seconds since
                     # the search began): at the end, the time k_min was established
-                    if self.pass_complete.get("k") != st.k:
-                        self.pass_complete = {"k": st.k}
+                    if self.pass_complete_k != st.k:
+                        self.pass_complete_k, self.pass_complete = st.k, {}
                     self.pass_complete.setdefault(self.reach, time.perf_counter() - self.t0)
                     if self.reach >= st.k - 1:
                         break
