@@ -162,6 +162,7 @@ class PatternLDL:
         self._up = self._pos = self._last_indices = self._last_indptr = None
         self.factorizations = 0
         self.symbolic = 0
+        self.pattern_maps = 0  # matrices whose pattern was looked up in the union
 
     def factor(self, A: sp.spmatrix) -> PatternLDL:
         """Factorise the symmetric ``A (n, n)`` (only its upper triangle is read).
@@ -177,9 +178,13 @@ class PatternLDL:
             and A.indices is self._last_indices
             and A.indptr is self._last_indptr
         ):
+            given = A
             A = sp.csc_matrix(A)
             A.sort_indices()
             self._map(A)
+            # the caller's arrays, not the copy's: the next call with this matrix
+            # (another damping) is recognised by them
+            self._last_indices, self._last_indptr = given.indices, given.indptr
         n, up, pos = self._n, self._up, self._pos
         data = np.zeros(len(self._keys))
         data[pos] = A.data[up]
@@ -220,6 +225,7 @@ class PatternLDL:
 
     def _map(self, A: sp.csc_matrix) -> None:
         """Where ``A``'s upper-triangle entries go in the pattern (widened if needed)."""
+        self.pattern_maps += 1
         n = A.shape[0]
         cols = np.repeat(np.arange(n, dtype=np.int64), np.diff(A.indptr))
         up = A.indices <= cols
@@ -239,7 +245,6 @@ class PatternLDL:
             )
             pos = np.searchsorted(union, keys)
         self._up, self._pos = up, pos
-        self._last_indices, self._last_indptr = A.indices, A.indptr
 
     @property
     def backend(self) -> str:

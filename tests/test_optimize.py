@@ -329,6 +329,57 @@ def test_pattern_ldl_solves_like_a_dense_solve_and_refactorises_on_one_pattern(r
     assert ldl.symbolic == n_sym + 1
 
 
+def test_pattern_ldl_recognises_the_matrix_whose_diagonal_was_rewritten(rng):
+    """The Levenberg-Marquardt loop rewrites the diagonal of one CSC matrix for each
+    damping: the second and later calls skip the pattern lookup (until 2026-12-14
+    they never did: the arrays remembered were those of an internal copy), and
+    every solve is still exact."""
+    import scipy.sparse as sp
+
+    from fabshell.sparse import PatternLDL
+
+    p = problem("c2-48", 9)
+    J = p.jacobian(p.initial_z()).tocsr()
+    A = ((J.T @ J) + sp.identity(J.shape[1])).tocsc()
+    A.sort_indices()
+    h = A.diagonal() - 1.0
+    diag = np.flatnonzero(A.indices == np.repeat(np.arange(len(h)), np.diff(A.indptr)))
+    ldl = PatternLDL()
+    for mu in (1e-3, 4e-3, 1.6e-2):
+        A.data[diag] = h * (1 + mu) + 1e-9
+        b = rng.normal(size=len(h))
+        assert np.allclose(ldl.factor(A).solve(b), np.linalg.solve(A.toarray(), b), rtol=1e-8)
+    assert (ldl.pattern_maps, ldl.factorizations, ldl.symbolic) == (1, 3, 1)
+    # another matrix object with the same pattern is looked up again
+    B = sp.csc_matrix((A.data.copy(), A.indices.copy(), A.indptr.copy()), shape=A.shape)
+    ldl.factor(B)
+    assert ldl.pattern_maps == 2 and ldl.symbolic == 1
+
+
+def test_levenberg_marquardt_with_an_unknown_no_residual_depends_on():
+    """An unknown without residuals has no diagonal entry in J^T J: the damped matrix
+    then gets one (the general branch); the others converge as usual."""
+    import scipy.sparse as sp
+
+    from fabshell.lsq import levenberg_marquardt
+
+    target = np.array([1.0, -2.0, 0.0, 3.0])
+
+    def fun(z):
+        return np.r_[z[[0, 1, 3]] - target[[0, 1, 3]], 0.1 * (z[0] * z[1] + 2.0)]
+
+    def jac(z):
+        rows = [0, 1, 2, 3, 3]
+        cols = [0, 1, 3, 0, 1]
+        vals = [1.0, 1.0, 1.0, 0.1 * z[1], 0.1 * z[0]]
+        return sp.csr_matrix((vals, (rows, cols)), shape=(4, 4))
+
+    res = levenberg_marquardt(fun, jac, np.array([0.0, 0.0, 7.0, 0.0]), max_iterations=50)
+    assert res.cost < 1e-20
+    assert np.allclose(res.z[[0, 1, 3]], target[[0, 1, 3]], atol=1e-9)
+    assert res.z[2] == 7.0  # nothing moves it
+
+
 def _coupled_grid(rng, m: int = 30, n_sets: int = 60, per: int = 30):
     """A grid Laplacian's normal matrix with ``n_sets`` extra unknowns, each tied to
     ``per`` scattered grid unknowns (as a big batch ties the mold features of
