@@ -262,6 +262,8 @@ class MergeSearch:
         # groups -> (state, note, future): attempts run ahead (_run_ahead), not yet read
         self._ahead: dict = {}
         self._orbit_sets_of = None  # (orbit labels, orbits of each set) of the last state
+        self._set_shapes_of = None  # (state, its set shapes): the last state's
+        self._pair_keys_of = (None, {})  # (orbit labels, (set a, set b) -> pair key)
         self.reach = self.verify_neighbors  # nearest sets per set in the final pass (widens)
         self.t0 = time.perf_counter()
         e = mesh.edges
@@ -432,13 +434,20 @@ class MergeSearch:
 
     # --------------------------------------------------------- candidates
     def _set_shapes(self, st: SearchState) -> np.ndarray:
-        """``(k, 4, 3)``: one member face per set, in slot order (all members congruent)."""
+        """``(k, 4, 3)``: one member face per set, in slot order (all members congruent);
+        cached for the last state asked about (every pair resolved from a state asks)."""
+        cached = self._set_shapes_of
+        if cached is not None and cached[0] is st:
+            return cached[1]
         a = self.assignment(st.orbit_label, st.orbit_perm)
         k = a.k
         first = np.zeros(k, np.int64)
         first[a.labels[::-1]] = np.arange(len(a.labels))[::-1]
         Q = st.x[np.take_along_axis(self.mesh.faces, a.perm, axis=1)]
-        return Q[first]
+        shapes = Q[first]
+        shapes.setflags(write=False)
+        self._set_shapes_of = (st, shapes)
+        return shapes
 
     def candidates(
         self, st: SearchState, failed, neighbors: int | None = None
@@ -1384,7 +1393,17 @@ class MergeSearch:
     def _pair_key(self, st: SearchState, c) -> frozenset:
         """A pair of sets as orbit sets, the same for its mirror image (which behaves the same)."""
         sets = self._orbit_sets(st)
-        ma, mb = sets[st.orbit_label[c[1]]], sets[st.orbit_label[c[2]]]
+        sa, sb = int(st.orbit_label[c[1]]), int(st.orbit_label[c[2]])
+        keys = self._pair_keys_of
+        if keys[0] is not st.orbit_label:  # the cache holds one state's pairs
+            keys = self._pair_keys_of = (st.orbit_label, {})
+        key = keys[1].get((sa, sb))
+        if key is None:
+            key = keys[1][(sa, sb)] = self._orbit_pair_key(sets[sa], sets[sb])
+        return key
+
+    def _orbit_pair_key(self, ma: frozenset, mb: frozenset) -> frozenset:
+        """:meth:`_pair_key` of the sets with orbits ``ma`` and ``mb``."""
         key = frozenset((ma, mb))
         mo = self.sym.mirror_orbit
         if self.mirror:
