@@ -1067,7 +1067,7 @@ class MergeSearch:
     near_miss_mu0 = 1.0
     verify_neighbors = 2
     # A single merge's attempt is given up when, after 2 least-squares steps,
-    # every point so far missed some reported tolerance more than 6 times, after
+    # every point so far missed some reported tolerance more than 3.5 times, after
     # 3 steps more than 4, after 6 more than 2, after 9 more than 1.6.  The
     # 3-step stage was read off whole searches of c2-768, c1-768, c1-912 and
     # c2-3072 (sixth round), the 6- and 9-step stages off the trajectories of
@@ -1078,8 +1078,11 @@ class MergeSearch:
     # of the 66 kept attempts among 1,013 trajectories, none had missed more
     # than 2.76 times after 2 steps (2.2 times inside 6); in the ninth round's
     # c2-768 final passes four in five attempts gave up after 3 steps, most of
-    # them beyond 6 times (docs/optimizer.md).
-    give_up_schedule = ((2, 6.0), (3, 4.0), (6, 2.0), (9, 1.6))
+    # them beyond 6 times (docs/optimizer.md).  At 3.5 since the twelfth round:
+    # in 3,117 single-merge trajectories of c2-768 and c1-768 the 33 kept ones
+    # were within 2.32 and 2.48 times after 2 steps; the tighter stage stops 380
+    # more failures a step or more earlier (9-16 % of the single merges' time).
+    give_up_schedule = ((2, 3.5), (3, 4.0), (6, 2.0), (9, 1.6))
 
     def _final_pass_order(self, st: SearchState, cands: list) -> list:
         """The final pass's order of its candidate merges: those never tried alone

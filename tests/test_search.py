@@ -354,7 +354,7 @@ def test_an_attempt_far_from_every_tolerance_is_given_up_early():
     for name, (target, reported) in internal.items():
         assert np.isclose(limits[name] * target, reported)
     schedule = dict(s.opt.give_up_schedule)
-    assert schedule == {2: 6.0, 3: 4.0, 6: 2.0, 9: 1.6}
+    assert schedule == {2: 3.5, 3: 4.0, 6: 2.0, 9: 1.6}
     st = s.initial_state()
     groups = s._disjoint_groups(st, s.candidates(st, {}), 6)
     everything = sum(groups, [])
