@@ -69,20 +69,17 @@ def levenberg_marquardt(
             break
         J = jac(z).tocsr()
         g = J.T @ r
-        H = (J.T @ J).tocsc()
-        H.sort_indices()
-        h = H.diagonal()
+        A = (J.T @ J).tocsc()
+        h = A.diagonal()
         d = np.where(h > 0, h, 1.0)
-        # A = H + diag(mu d): one matrix with the full diagonal in its pattern,
-        # whose diagonal entries are rewritten for each mu.  H itself when every
-        # diagonal entry is stored (the usual case: each unknown has a residual)
-        diag = np.flatnonzero(H.indices == np.repeat(np.arange(len(h)), np.diff(H.indptr)))
-        if len(diag) == len(h):
-            A = H
-        else:
-            A = (H + sp.identity(len(h), format="csc")).tocsc()
-            A.sort_indices()
-            diag = np.flatnonzero(A.indices == np.repeat(np.arange(len(h)), np.diff(A.indptr)))
+        # A = J^T J + diag(mu d): one matrix with the full diagonal in its pattern,
+        # whose diagonal entries are rewritten for each mu.  J^T J itself when every
+        # diagonal entry is stored (the usual case: each unknown has a residual; the
+        # product drops exact zeros, so a stored diagonal entry is positive)
+        if not (h > 0).all():
+            A = A + sp.identity(len(h), format="csc")
+        A.sort_indices()
+        diag = np.flatnonzero(A.indices == np.repeat(np.arange(len(h)), np.diff(A.indptr)))
         accepted = False
         for _ in range(12):
             A.data[diag] = h + mu * d + 1e-12 * d.max()

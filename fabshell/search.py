@@ -1395,13 +1395,13 @@ class MergeSearch:
 
     def _pair_key(self, st: SearchState, c) -> frozenset:
         """A pair of sets as orbit sets, the same for its mirror image (which behaves the same)."""
-        sets = self._orbit_sets(st)
         sa, sb = int(st.orbit_label[c[1]]), int(st.orbit_label[c[2]])
         keys = self._pair_keys_of
         if keys[0] is not st.orbit_label:  # the cache holds one state's pairs
             keys = self._pair_keys_of = (st.orbit_label, {})
         key = keys[1].get((sa, sb))
         if key is None:
+            sets = self._orbit_sets(st)
             key = keys[1][(sa, sb)] = self._orbit_pair_key(sets[sa], sets[sb])
         return key
 
