@@ -15,7 +15,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 
 from .sparse import PatternLDL
 
@@ -69,22 +68,17 @@ def levenberg_marquardt(
             break
         J = jac(z).tocsr()
         g = J.T @ r
+        # J^T J in CSC, its indices in the product's order (PatternLDL reads them
+        # unsorted); each damping is the same matrix with another diagonal, which
+        # the factorisation writes into its pattern (always holding the diagonal,
+        # also where an unknown has no residual and J^T J no diagonal entry)
         A = (J.T @ J).tocsc()
         h = A.diagonal()
         d = np.where(h > 0, h, 1.0)
-        # A = J^T J + diag(mu d): one matrix with the full diagonal in its pattern,
-        # whose diagonal entries are rewritten for each mu.  J^T J itself when every
-        # diagonal entry is stored (the usual case: each unknown has a residual; the
-        # product drops exact zeros, so a stored diagonal entry is positive)
-        if not (h > 0).all():
-            A = A + sp.identity(len(h), format="csc")
-        A.sort_indices()
-        diag = np.flatnonzero(A.indices == np.repeat(np.arange(len(h)), np.diff(A.indptr)))
         accepted = False
         for _ in range(12):
-            A.data[diag] = h + mu * d + 1e-12 * d.max()
             try:
-                step = -ldl.factor(A).solve(g)
+                step = -ldl.factor(A, diagonal=h + mu * d + 1e-12 * d.max()).solve(g)
             except RuntimeError:
                 mu *= 10
                 continue

@@ -160,34 +160,36 @@ class PatternLDL:
         self._keys = np.zeros(0, np.int64)  # sorted col * n + row of the upper triangle
         self._rows = self._indptr = None
         self._up = self._pos = self._last_indices = self._last_indptr = None
+        self._diag_pos = None
         self.factorizations = 0
         self.symbolic = 0
         self.pattern_maps = 0  # matrices whose pattern was looked up in the union
 
-    def factor(self, A: sp.spmatrix) -> PatternLDL:
-        """Factorise the symmetric ``A (n, n)`` (only its upper triangle is read).
+    def factor(self, A: sp.spmatrix, diagonal: np.ndarray | None = None) -> PatternLDL:
+        """Factorise the symmetric ``A (n, n)`` (only its upper triangle is read),
+        with its diagonal replaced by ``diagonal (n,)`` when that is given (entries
+        ``A`` does not store included: the pattern always holds the diagonal).
 
-        A CSC matrix with sorted indices whose index arrays are the very
-        arrays of the last call (the Levenberg-Marquardt loop rewrites only
-        the diagonal of one matrix for each damping) skips the pattern work."""
+        ``A``'s indices need not be sorted.  A CSC matrix whose index arrays are
+        the very arrays of the last call (the Levenberg-Marquardt loop factorises
+        one ``J^T J`` with another damped diagonal for each damping) skips the
+        pattern work."""
         import qdldl
 
         if not (
             getattr(A, "format", None) == "csc"
-            and A.has_sorted_indices
             and A.indices is self._last_indices
             and A.indptr is self._last_indptr
         ):
-            given = A
-            A = sp.csc_matrix(A)
-            A.sort_indices()
+            if getattr(A, "format", None) != "csc":
+                A = sp.csc_matrix(A)
             self._map(A)
-            # the caller's arrays, not the copy's: the next call with this matrix
-            # (another damping) is recognised by them
-            self._last_indices, self._last_indptr = given.indices, given.indptr
+            self._last_indices, self._last_indptr = A.indices, A.indptr
         n, up, pos = self._n, self._up, self._pos
         data = np.zeros(len(self._keys))
         data[pos] = A.data[up]
+        if diagonal is not None:
+            data[self._diag_pos] = diagonal
         upper = sp.csc_matrix((data, self._rows, self._indptr), shape=(n, n))
         self.factorizations += 1
         if self._heavy:
@@ -224,27 +226,34 @@ class PatternLDL:
         self._last_super = True
 
     def _map(self, A: sp.csc_matrix) -> None:
-        """Where ``A``'s upper-triangle entries go in the pattern (widened if needed)."""
+        """Where ``A``'s upper-triangle entries go in the pattern (widened if needed).
+
+        The pattern (``_keys``, sorted ``col * n + row``) starts as the diagonal, so
+        that a damped diagonal can be written whether or not ``A`` stores it."""
         self.pattern_maps += 1
         n = A.shape[0]
         cols = np.repeat(np.arange(n, dtype=np.int64), np.diff(A.indptr))
         up = A.indices <= cols
-        keys = cols[up] * n + A.indices[up]  # sorted: column-major, rows sorted
-        if n == self._n:
-            pos = np.minimum(np.searchsorted(self._keys, keys), len(self._keys) - 1)
-            new = self._keys[pos] != keys
-        else:
-            self._keys, new = np.zeros(0, np.int64), np.ones(len(keys), bool)
+        keys = cols[up] * n + A.indices[up]  # unique, in ``A``'s order
+        if n != self._n:
+            self._n, self._solver, self._super = n, None, None
+            self._set_pattern(np.arange(n, dtype=np.int64) * (n + 1))
+        before = np.searchsorted(self._keys, keys)  # how many pattern keys are smaller
+        new = self._keys[np.minimum(before, len(self._keys) - 1)] != keys
         if new.any():  # new entries: widen the pattern, a new symbolic factorisation
-            add = keys[new]
-            union = np.insert(self._keys, np.searchsorted(self._keys, add), add)
-            self._n, self._keys, self._solver, self._super = n, union, None, None
-            self._rows = (union % n).astype(np.int32)
-            self._indptr = np.r_[0, np.cumsum(np.bincount(union // n, minlength=n))].astype(
-                np.int32
-            )
-            pos = np.searchsorted(union, keys)
-        self._up, self._pos = up, pos
+            add = np.sort(keys[new])
+            self._solver, self._super = None, None
+            self._set_pattern(np.insert(self._keys, np.searchsorted(self._keys, add), add))
+            # a key's place in the union: the old keys before it and the added ones
+            before = before + np.searchsorted(add, keys)
+        self._up, self._pos = up, before
+
+    def _set_pattern(self, keys: np.ndarray) -> None:
+        n = self._n
+        self._keys = keys
+        self._rows = (keys % n).astype(np.int32)
+        self._indptr = np.r_[0, np.cumsum(np.bincount(keys // n, minlength=n))].astype(np.int32)
+        self._diag_pos = np.searchsorted(keys, np.arange(n, dtype=np.int64) * (n + 1))
 
     @property
     def backend(self) -> str:

@@ -356,9 +356,54 @@ def test_pattern_ldl_recognises_the_matrix_whose_diagonal_was_rewritten(rng):
     assert ldl.pattern_maps == 2 and ldl.symbolic == 1
 
 
+def test_pattern_ldl_writes_a_given_diagonal_into_an_unsorted_matrix(rng):
+    """The Levenberg-Marquardt call: ``J^T J`` straight from SciPy's product (indices
+    unsorted, no diagonal entry where an unknown has no residual) with the damped
+    diagonal given apart: each solve is that of the matrix with its diagonal
+    replaced, one pattern lookup and one symbolic factorisation for all dampings."""
+    import scipy.sparse as sp
+
+    from fabshell.sparse import PatternLDL
+
+    p = problem("c2-48", 9)
+    J = p.jacobian(p.initial_z()).tocsr()
+    A = (J.T @ J).tocsc()
+    h = A.diagonal()
+    assert (h == 0).any()  # unknowns no residual depends on: no diagonal entry
+    cols = np.repeat(np.arange(A.shape[0]), np.diff(A.indptr))
+    stored = A.indices == cols
+    assert stored.sum() < A.shape[0]
+    # the product's own order is not sorted within columns; make sure of it here
+    A.indices, A.data = A.indices.copy(), A.data.copy()
+    for c in range(A.shape[0]):
+        lo, hi = A.indptr[c], A.indptr[c + 1]
+        A.indices[lo:hi] = A.indices[lo:hi][::-1].copy()
+        A.data[lo:hi] = A.data[lo:hi][::-1].copy()
+    A.has_sorted_indices = False
+    d = np.where(h > 0, h, 1.0)
+    ldl = PatternLDL()
+    for mu in (1e-3, 4e-3, 1.6e-2):
+        diag = h + mu * d + 1e-9
+        dense = A.toarray()
+        dense[np.diag_indices_from(dense)] = diag
+        b = rng.normal(size=len(h))
+        x = ldl.factor(A, diagonal=diag).solve(b)
+        assert np.allclose(x, np.linalg.solve(dense, b), rtol=1e-8, atol=1e-12)
+    assert (ldl.pattern_maps, ldl.factorizations, ldl.symbolic) == (1, 3, 1)
+    # the matrix itself is left as it was (its values are read, not rewritten)
+    assert np.array_equal(A.diagonal(), h)
+    # without a diagonal the stored entries are used: the same as a sorted copy
+    full = (A + sp.diags(1e-2 * d + 1e-9)).tocsc()
+    other = PatternLDL()
+    b = rng.normal(size=len(h))
+    assert np.allclose(
+        other.factor(full).solve(b), np.linalg.solve(full.toarray(), b), rtol=1e-8, atol=1e-12
+    )
+
+
 def test_levenberg_marquardt_with_an_unknown_no_residual_depends_on():
-    """An unknown without residuals has no diagonal entry in J^T J: the damped matrix
-    then gets one (the general branch); the others converge as usual."""
+    """An unknown without residuals has no diagonal entry in J^T J: the damped
+    matrix's pattern holds the diagonal all the same; the others converge as usual."""
     import scipy.sparse as sp
 
     from fabshell.lsq import levenberg_marquardt
