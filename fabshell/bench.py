@@ -183,6 +183,9 @@ RUN_VARIANTS = {
     "cong3": {"tol_congruence_mm": 3.0},
     "cong10": {"tol_congruence_mm": 10.0},
     "paper": {"criteria": "paper"},
+    # default tolerances, as many search paths as the budget holds (run only for the
+    # cases whose one-path search ends on its own within the budget)
+    "paths": {"search_paths": 64},
 }
 # each looser variant starts from the package of the stricter one before it
 # (`fabshell run --start-from`): what meets 1 mm meets 3 mm, so k cannot rise
@@ -258,6 +261,7 @@ def run_one(name: str, variant: str, max_seconds: str = "") -> dict:
         "timeline": sorted(
             ((int(kk), round(tt, 2)) for kk, tt in first.items()), key=lambda p: p[1]
         ),
+        "paths": r.search.extra.get("paths"),
         "paper": None
         if case.paper is None
         else case.paper.__dict__ | {"set_sizes": list(case.paper.set_sizes)},
@@ -395,6 +399,12 @@ def bench_run(
                 continue
             if (name, v) in done:
                 continue
+            if v == "paths":
+                one = next(
+                    (r for r in rows if (r["case"], r["variant"]) == (name, "default")), None
+                )
+                if one is None or one["established"].startswith("time budget"):
+                    continue  # the first path alone takes the budget: nothing left for others
             if not quiet:
                 print(f"bench run {name} ({v}) ...", file=sys.stderr, flush=True)
             rows.append(_child("run-one", name, v, str(max_seconds or "")))
@@ -480,6 +490,32 @@ def format_run_table(rows: list[dict]) -> str:
             f"| {c} | {r1['orbits']} | {kk(r1)} | {kk(r3)} | {kk(r10)} | {kk(rp)} | {pk} | {extra} "
             f"| {secs} |"
         )
+    rows_p = [(c, by[(c, "default")], by[(c, "paths")]) for c in cases if (c, "paths") in by]
+    if rows_p:
+        lines += [
+            "",
+            "### More search paths (default tolerances, `search_paths` = 64)",
+            "",
+            "After the first path (the one-path search above, in order of shape) the search "
+            "merges again from the orbits in perturbed orders while the budget lasts; a path that "
+            "has not got below the best k when its first final pass is complete stops there; the "
+            "smallest k is kept. Only for the cases whose first path ends within the budget.",
+            "",
+            "| case | N/g | k, one path | k, paths | paths run | k per path | best path | "
+            "s to its k_min established | search s |",
+            "|---|---:|---:|---:|---:|---|---:|---:|---:|",
+        ]
+        for c, r1, rp in rows_p:
+            ps = rp.get("paths") or []
+            best = next((p["path"] for p in ps if p["best"]), 1)
+            ks = [p["k"] for p in ps]
+            shown = ", ".join(map(str, ks[:12])) + (", ..." if len(ks) > 12 else "")
+            t_est = rp.get("t_established")
+            t_est = "not within budget" if t_est is None else f"{t_est:.1f}"
+            lines.append(
+                f"| {c} | {r1['orbits']} | {r1['k']} | {rp['k']} | {len(ps) or 1} | {shown or '-'} "
+                f"| {best} | {t_est} | {rp['search_s']:.1f} |"
+            )
     lines += ["", "How each k_min was established (default tolerances):", ""]
     for c in cases:
         r = by.get((c, "default"))

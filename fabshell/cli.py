@@ -85,6 +85,14 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
         type=int,
         help="processes trying merges side by side (0 = one per core, at most 8; default 0)",
     )
+    g.add_argument(
+        "--paths",
+        type=int,
+        dest="search_paths",
+        metavar="N",
+        help="paths of the k search: after the first, N - 1 more merge again from the "
+        "orbits in perturbed orders while the budget lasts; the smallest k is kept (1)",
+    )
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -177,7 +185,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--resume", action="store_true", help="run: keep rows of bench/out/run.json, add missing"
     )
     p.add_argument("--json", metavar="FILE", help="run: rows file (default bench/out/run.json)")
-    p.add_argument("--variants", nargs="*", help="run: default cong3 cong10 paper (default: all)")
+    p.add_argument("--variants", nargs="*", help="run: default cong3 cong10 paper paths (default: all)")
     p.add_argument("--max-seconds", type=float, help="run: time budget of each search")
     p.add_argument(
         "--cases", nargs="*", help="cases to run (default: all, plus c2 at levels 4 and 5)"

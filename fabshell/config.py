@@ -69,6 +69,7 @@ RUN_SECTIONS = {
         "allow_flip",
         "max_seconds",
         "workers",
+        "search_paths",
         "w_similarity",
         "w_approximation",
         "w_facing",

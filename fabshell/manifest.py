@@ -113,6 +113,7 @@ def build_manifest(r) -> dict:
         "set_sizes": sizes,
         "k_established": r.search.established,
         "k_final_pass": r.search.extra.get("final_pass"),
+        "k_search_paths": r.search.extra.get("paths"),
         "feasible": bool(r.metrics.feasible),
         "failing": r.metrics.failing(),
         "metrics": metrics,

@@ -90,6 +90,14 @@ PARAMETERS: dict[str, tuple] = {
         "",
         "processes trying merges side by side in the k search (0: one per core, at most 8)",
     ),
+    "search_paths": (
+        1,
+        1,
+        64,
+        "",
+        "paths of the k search: after the first, each merges again from the orbits in a "
+        "perturbed order while the budget lasts; the smallest k is kept",
+    ),
 }
 
 
@@ -114,6 +122,7 @@ class RunParameters:
     density_kg_m3: float = 2400.0
     max_seconds: float = 120.0
     workers: int = 0
+    search_paths: int = 1
     extra: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self):

@@ -30,6 +30,7 @@ because step 1 is feasible by construction.
 from __future__ import annotations
 
 import time
+import zlib
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -265,6 +266,8 @@ class MergeSearch:
         self._set_shapes_of = None  # (state, its set shapes): the last state's
         self._pair_keys_of = (None, {})  # (orbit labels, (set a, set b) -> pair key)
         self.reach = self.verify_neighbors  # nearest sets per set in the final pass (widens)
+        # (seed, path): candidate orders perturbed for the search's later paths; None: shape order
+        self.order_noise: tuple[int, int] | None = None
         self.t0 = time.perf_counter()
         e = mesh.edges
         mid = 0.5 * (mesh.vertices[e[:, 0]] + mesh.vertices[e[:, 1]])
@@ -504,14 +507,30 @@ class MergeSearch:
         out = {
             key: (d, int(first[a]), int(first[b]), s, fl) for key, (d, a, b, s, fl) in out.items()
         }
+        ordered = sorted(out.values())
+        if self.order_noise is not None:
+            ordered.sort(key=lambda c: c[0] * (1.0 + self.ORDER_NOISE * self._noise(st, c)))
         cands, seen = [], set()
-        for c in sorted(out.values()):
+        for c in ordered:
             key = self._pair_key(st, c)
             if key in failed or key in seen:  # failed, or the mirror image of one listed
                 continue
             seen.add(key)
             cands.append(c)
         return cands
+
+    # A later path's order: each pair's shape distance times 1 + ORDER_NOISE * u, u in
+    # [0, 1) fixed per pair of sets, seed and path.  Measured (one process, 1.0): c2-192
+    # k = 27 on four of six such paths against 28 in shape order, c2-768 95 on one
+    # of three against 100, c1-384 59-65 against 48 (docs/decisions.md)
+    ORDER_NOISE = 1.0
+
+    def _noise(self, st: SearchState, c) -> float:
+        """``u`` in [0, 1) of the pair ``c`` of sets in ``st`` for :attr:`order_noise`:
+        a hash of the pair's orbits (the same for its mirror image), the seed and the path."""
+        key = sorted(min(orbits) for orbits in self._pair_key(st, c))
+        seed, path = self.order_noise
+        return zlib.crc32(f"{seed}:{path}:{key}".encode()) / 2.0**32
 
     def merged_state(self, st: SearchState, pairs) -> tuple[np.ndarray, np.ndarray]:
         """Orbit labels and correspondences after merging each ``(d, a, b, s, flip)``: b into a.
@@ -832,6 +851,7 @@ class MergeSearch:
                 warm, warm_metrics = ws, mw
                 self.warm_start = {"source": start.source, "k": ws.k, "used": False}
         origin = f"the {self.sym.n_orbits} symmetry orbits (k = N/g)"
+        orbits_state = st
         if warm is None:
             st, rounds, out_of_time = self._merge(st)
         else:
@@ -856,6 +876,9 @@ class MergeSearch:
                     f"the warm start ({start.source}, k = {warm.k}; the search from the orbits "
                     f"had reached k = {orbits_k})"
                 )
+        st, rounds, out_of_time, paths = self._later_paths(
+            orbits_state, st, rounds, out_of_time, t_start
+        )
         final = self.candidates(st, {}, self.reach)
         n_cand = len(final)
         n_final = sum(
@@ -913,6 +936,13 @@ class MergeSearch:
                 + ("no merge of two of its sets works from this geometry; " if every_pair else "")
                 + "other partitions into fewer sets are not ruled out)"
             )
+        if len(paths) > 1:
+            best = next(p for p in paths if p["best"])
+            est += (
+                f"; this is path {best['path']} of the {len(paths)} search paths run (the first "
+                f"in order of shape, the others in perturbed orders, each from the orbits), "
+                f"k per path: {', '.join(str(p['k']) for p in paths)}"
+            )
         final_pass = {
             "reach": "all" if every_pair else self.reach,
             "candidates": n_cand,
@@ -934,13 +964,91 @@ class MergeSearch:
             n_orbits=self.sym.n_orbits,
             rounds=rounds,
             extra={"final_pass": final_pass}
-            | ({"warm_start": self.warm_start} if self.warm_start else {}),
+            | ({"warm_start": self.warm_start} if self.warm_start else {})
+            | ({"paths": paths} if len(paths) > 1 else {}),
         )
 
-    def _merge(self, st: SearchState, switch: tuple[float, int] | None = None):
+    # what one path's final pass is read from (_merge sets them; _run reads the best's)
+    _PATH_STATE = (
+        "failed",
+        "tries",
+        "missed_by",
+        "near_miss",
+        "heavy_failed",
+        "version",
+        "pass_complete",
+        "pass_complete_k",
+        "reach",
+    )
+
+    def _later_paths(
+        self, orbits: SearchState, st: SearchState, rounds: int, out_of_time: bool, t_start: float
+    ):
+        """The search's later paths (``search_paths`` > 1): after the first, while
+        the budget lasts, merge again from the orbits with the candidate orders
+        perturbed (:attr:`ORDER_NOISE`); a path that has not got below the best
+        k when its first final pass is complete stops there.  Returns the best
+        path's ``(state, rounds, out_of_time)`` (its final-pass bookkeeping
+        restored) and a summary of every path (``[]`` with one path)."""
+        n_paths = int(self.params.search_paths)
+        if n_paths <= 1:
+            return st, rounds, out_of_time, []
+
+        def summary(path, s, t_begin, ended):
+            return {
+                "path": path,
+                "k": s.k,
+                "began_s": round(t_begin - t_start, 3),
+                "ended_s": round(time.perf_counter() - t_start, 3),
+                "ended": ended,
+                "best": False,
+            }
+
+        paths = [summary(1, st, t_start, "budget" if out_of_time else "on its own")]
+        best = (0, st, rounds, out_of_time, {a: getattr(self, a) for a in self._PATH_STATE})
+        feasible = any(r.feasible for r in self.records)  # else nothing to improve on
+        for path in range(2, n_paths + 1):
+            if out_of_time or not feasible or time.perf_counter() > self.deadline:
+                break
+            t_begin = time.perf_counter()
+            n_rec = len(self.records)
+            self.order_noise = (int(self.params.seed), path)
+            call(
+                self.progress,
+                f"k search: path {path} of {n_paths}, from the orbits in a perturbed order "
+                f"(the best so far: k = {best[1].k})",
+            )
+            try:
+                sp_, rp, out_of_time = self._merge(orbits, stop_at_k=best[1].k)
+            finally:
+                self.order_noise = None
+            self.records[n_rec:] = [
+                replace(r, note=f"path {path}: {r.note}") for r in self.records[n_rec:]
+            ]
+            better = sp_.k < best[1].k
+            ended = "budget" if out_of_time else ("on its own" if better else "not below the best")
+            paths.append(summary(path, sp_, t_begin, ended))
+            if better:
+                state = {a: getattr(self, a) for a in self._PATH_STATE}
+                best = (len(paths) - 1, sp_, rp, out_of_time, state)
+        i, st, rounds, oot_best, state = best
+        for a, v in state.items():
+            setattr(self, a, v)
+        paths[i]["best"] = True
+        # the budget ended in a later path: the best one (if earlier) had ended on its own
+        return st, rounds, oot_best, paths
+
+    def _merge(
+        self,
+        st: SearchState,
+        switch: tuple[float, int] | None = None,
+        stop_at_k: int | None = None,
+    ):
         """Merge from ``st`` until no candidate is left or the deadline; returns
         ``(state, rounds, out_of_time)``.  ``switch = (time, k)``: stop early once
-        ``time`` has passed with the state still above ``k``."""
+        ``time`` has passed with the state still above ``k``.  ``stop_at_k``: stop
+        when a final pass (each set with its 2 nearest) is complete at a k of at
+        least this (a later path that has not beaten the best one)."""
         # failed pairs: key -> version (accepted rounds so far) of the geometry
         # they failed on; a pair is retried only on a newer geometry, at most
         # ``max_tries`` times
@@ -999,7 +1107,7 @@ class MergeSearch:
                     if self.pass_complete_k != st.k:
                         self.pass_complete_k, self.pass_complete = st.k, {}
                     self.pass_complete.setdefault(self.reach, time.perf_counter() - self.t0)
-                    if self.reach >= st.k - 1:
+                    if self.reach >= st.k - 1 or (stop_at_k is not None and st.k >= stop_at_k):
                         break
                     # time is left: widen the test, up to every pair of sets
                     self.reach = min(2 * self.reach, st.k - 1)

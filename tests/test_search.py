@@ -418,3 +418,47 @@ def test_final_pass_tries_untried_merges_first_then_the_nearest_misses():
     untried = [c for c in cands[3:] if s._pair_key(st, c) not in s.missed_by]
     assert order[: len(untried)] == untried
     assert order[len(untried) :] == [cands[1], cands[0], cands[2]]
+
+
+def test_later_search_paths_keep_the_smallest_k_and_say_which_path_it_is():
+    """``search_paths`` = 4 on c2-192 (one process, a budget it does not reach, so
+    deterministic): the first path is the one-path search (shape order), the others
+    merge again from the orbits in perturbed orders; the answer is the path with the
+    smallest k, here below the first path's, re-measured feasible, with that path's
+    final pass and its records labelled."""
+    from fabshell.errors import InputError
+
+    with pytest.raises(InputError, match="search_paths"):
+        RunParameters(search_paths=0)
+    planar = formfound("c2-192").planar.mesh
+    sym = detect_symmetry(planar)
+    planar = symmetrize(planar, sym)
+    params = RunParameters(workers=1, max_seconds=600.0, search_paths=4)
+    s = MergeSearch(planar, build_design_surface(planar), sym, params)
+    r = s.run()
+    paths = r.extra["paths"]
+    assert [p["path"] for p in paths] == [1, 2, 3, 4]
+    assert paths[0]["ended"] == "on its own"
+    best = [p for p in paths if p["best"]]
+    assert len(best) == 1 and best[0]["k"] == r.k == min(p["k"] for p in paths)
+    assert r.k < paths[0]["k"]  # c2-192: 27 against 28 in shape order
+    assert f"this is path {best[0]['path']} of the 4 search paths" in r.established
+    # a path that did not get below the best stopped at its first final pass
+    for p in paths[1:]:
+        if not p["best"]:
+            assert p["ended"] == "not below the best" and p["k"] >= min(
+                q["k"] for q in paths[: p["path"] - 1]
+            )
+    # records of the later paths are labelled; the orders differ from the first's
+    later = [rec for rec in r.records if rec.note.startswith("path ")]
+    assert {rec.note.split(":")[0] for rec in later} == {"path 2", "path 3", "path 4"}
+    first = [rec.merges for rec in r.records if not rec.note.startswith("path ")]
+    second = [rec.merges for rec in later if rec.note.startswith("path 2:")]
+    assert first[1 : len(second) + 1] != second[: len(first) - 1]
+    # the final pass reported is the best path's: every pair tried at its k
+    fp = r.extra["final_pass"]
+    assert fp["reach"] == "all" and fp["candidates"] == fp["tried_infeasible"] > 0
+    assert min(fp["complete_at_s"].values()) >= best[0]["began_s"]
+    a = s.assignment(r.state.orbit_label, r.state.orbit_perm)
+    m, _ = s.measure(r.state.x, a, r.state.slot_bevels)
+    assert m.feasible and a.k == r.k
