@@ -185,7 +185,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--resume", action="store_true", help="run: keep rows of bench/out/run.json, add missing"
     )
     p.add_argument("--json", metavar="FILE", help="run: rows file (default bench/out/run.json)")
-    p.add_argument("--variants", nargs="*", help="run: default cong3 cong10 paper paths (default: all)")
+    p.add_argument(
+        "--variants", nargs="*", help="run: default cong3 cong10 paper paths (default: all)"
+    )
     p.add_argument("--max-seconds", type=float, help="run: time budget of each search")
     p.add_argument(
         "--cases", nargs="*", help="cases to run (default: all, plus c2 at levels 4 and 5)"
