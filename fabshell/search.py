@@ -1019,18 +1019,18 @@ class MergeSearch:
                 f"(the best so far: k = {best[1].k})",
             )
             try:
-                sp_, rp, out_of_time = self._merge(orbits, stop_at_k=best[1].k)
+                st_p, rp, out_of_time = self._merge(orbits, stop_at_k=best[1].k)
             finally:
                 self.order_noise = None
             self.records[n_rec:] = [
                 replace(r, note=f"path {path}: {r.note}") for r in self.records[n_rec:]
             ]
-            better = sp_.k < best[1].k
+            better = st_p.k < best[1].k
             ended = "budget" if out_of_time else ("on its own" if better else "not below the best")
-            paths.append(summary(path, sp_, t_begin, ended))
+            paths.append(summary(path, st_p, t_begin, ended))
             if better:
                 state = {a: getattr(self, a) for a in self._PATH_STATE}
-                best = (len(paths) - 1, sp_, rp, out_of_time, state)
+                best = (len(paths) - 1, st_p, rp, out_of_time, state)
         i, st, rounds, oot_best, state = best
         for a, v in state.items():
             setattr(self, a, v)
