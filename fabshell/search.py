@@ -21,6 +21,10 @@ Strategy -- merge from the symmetry orbits, with warm starts:
    sets).  If none succeeds, k_min is established as "k_min feasible; each of
    the P merges to k_min - 1 (each set with its R nearest, or every pair)
    tried and infeasible".  A success resumes the batches.
+4. With ``search_paths`` > 1, once that path has ended with time left, steps
+   2-3 run again from the orbits with the candidate orders perturbed, path
+   after path while the budget lasts; a path not below the best k at its
+   first final pass stops there; the smallest k is the answer.
 
 Every attempt is recorded (k, feasible, every metric, seconds): the
 convergence curves of the paper's Figs. 10-12.  k never rises above N/g,
