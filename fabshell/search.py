@@ -21,10 +21,10 @@ Strategy -- merge from the symmetry orbits, with warm starts:
    sets).  If none succeeds, k_min is established as "k_min feasible; each of
    the P merges to k_min - 1 (each set with its R nearest, or every pair)
    tried and infeasible".  A success resumes the batches.
-4. With ``search_paths`` > 1, once that path has ended with time left, steps
-   2-3 run again from the orbits with the candidate orders perturbed, path
-   after path while the budget lasts; a path not below the best k at its
-   first final pass stops there; the smallest k is the answer.
+4. With ``search_paths`` > 1 each path stops at its first final pass, and
+   steps 2-3 run again from the orbits with the candidate orders perturbed,
+   path after path while the budget lasts; the path with the smallest k is
+   the answer, and with time left its final passes widen as in step 3.
 
 Every attempt is recorded (k, feasible, every metric, seconds): the
 convergence curves of the paper's Figs. 10-12.  k never rises above N/g,
@@ -856,11 +856,16 @@ class MergeSearch:
                 self.warm_start = {"source": start.source, "k": ws.k, "used": False}
         origin = f"the {self.sym.n_orbits} symmetry orbits (k = N/g)"
         orbits_state = st
+        # with several paths each stops at its first final pass; the best one's
+        # passes widen once the paths are done (_later_paths)
+        first_stop = 0 if self.params.search_paths > 1 else None
         if warm is None:
-            st, rounds, out_of_time = self._merge(st)
+            st, rounds, out_of_time = self._merge(st, stop_at_k=first_stop)
         else:
             switch_at = t_start + 0.5 * budget
-            st, rounds, out_of_time = self._merge(st, switch=(switch_at, warm.k))
+            st, rounds, out_of_time = self._merge(
+                st, switch=(switch_at, warm.k), stop_at_k=first_stop
+            )
             if st.k > warm.k:
                 orbits_k = st.k
                 self._record(
@@ -873,7 +878,7 @@ class MergeSearch:
                     f"k = {orbits_k})",
                 )
                 call(self.progress, f"k search: continuing from the warm start, k = {warm.k}")
-                st, more, out_of_time = self._merge(warm)
+                st, more, out_of_time = self._merge(warm, stop_at_k=first_stop)
                 rounds += more
                 self.warm_start.update(used=True, orbits_k=orbits_k)
                 origin = (
@@ -988,28 +993,33 @@ class MergeSearch:
     def _later_paths(
         self, orbits: SearchState, st: SearchState, rounds: int, out_of_time: bool, t_start: float
     ):
-        """The search's later paths (``search_paths`` > 1): after the first, while
-        the budget lasts, merge again from the orbits with the candidate orders
-        perturbed (:attr:`ORDER_NOISE`); a path that has not got below the best
-        k when its first final pass is complete stops there.  Returns the best
-        path's ``(state, rounds, out_of_time)`` (its final-pass bookkeeping
-        restored) and a summary of every path (``[]`` with one path)."""
+        """The search's later paths (``search_paths`` > 1).  The first path (``st``)
+        and each later one stop at their first final pass (each set with its 2
+        nearest); while the budget lasts, each later path merges again from the
+        orbits with the candidate orders perturbed (:attr:`ORDER_NOISE`).  Then,
+        with time left, the final passes of the path with the smallest k (the
+        first of equals) widen as a single path's do.  Returns that path's
+        ``(state, rounds, out_of_time)`` (its final-pass bookkeeping restored)
+        and a summary of every path (``[]`` with one path)."""
         n_paths = int(self.params.search_paths)
         if n_paths <= 1:
             return st, rounds, out_of_time, []
 
-        def summary(path, s, t_begin, ended):
+        def summary(path, s, t_begin, oot):
             return {
                 "path": path,
                 "k": s.k,
                 "began_s": round(t_begin - t_start, 3),
                 "ended_s": round(time.perf_counter() - t_start, 3),
-                "ended": ended,
+                "ended": "budget" if oot else "first final pass",
                 "best": False,
             }
 
-        paths = [summary(1, st, t_start, "budget" if out_of_time else "on its own")]
-        best = (0, st, rounds, out_of_time, {a: getattr(self, a) for a in self._PATH_STATE})
+        def bookkeeping():
+            return {a: getattr(self, a) for a in self._PATH_STATE}
+
+        paths = [summary(1, st, t_start, out_of_time)]
+        best = (0, st, rounds, out_of_time, bookkeeping())
         feasible = any(r.feasible for r in self.records)  # else nothing to improve on
         for path in range(2, n_paths + 1):
             if out_of_time or not feasible or time.perf_counter() > self.deadline:
@@ -1023,23 +1033,35 @@ class MergeSearch:
                 f"(the best so far: k = {best[1].k})",
             )
             try:
-                st_p, rp, out_of_time = self._merge(orbits, stop_at_k=best[1].k)
+                st_p, rp, out_of_time = self._merge(orbits, stop_at_k=0)
             finally:
                 self.order_noise = None
             self.records[n_rec:] = [
                 replace(r, note=f"path {path}: {r.note}") for r in self.records[n_rec:]
             ]
-            better = st_p.k < best[1].k
-            ended = "budget" if out_of_time else ("on its own" if better else "not below the best")
-            paths.append(summary(path, st_p, t_begin, ended))
-            if better:
-                state = {a: getattr(self, a) for a in self._PATH_STATE}
-                best = (len(paths) - 1, st_p, rp, out_of_time, state)
+            paths.append(summary(path, st_p, t_begin, out_of_time))
+            # a path cut by the budget counts only if it got below the best
+            if st_p.k < best[1].k:
+                best = (len(paths) - 1, st_p, rp, out_of_time, bookkeeping())
         i, st, rounds, oot_best, state = best
         for a, v in state.items():
             setattr(self, a, v)
         paths[i]["best"] = True
-        # the budget ended in a later path: the best one (if earlier) had ended on its own
+        if not oot_best and time.perf_counter() <= self.deadline and feasible:
+            # time left: the best path's final passes widen (4, 8, ... nearest, every
+            # pair); a success there resumes its batches
+            n_rec = len(self.records)
+            st, more, oot_best = self._merge(st, resume=True)
+            rounds += more
+            if i > 0:
+                self.records[n_rec:] = [
+                    replace(r, note=f"path {i + 1}: {r.note}") for r in self.records[n_rec:]
+                ]
+            paths[i]["widened"] = {
+                "k": st.k,
+                "reach": "all" if self.reach >= st.k - 1 else self.reach,
+                "ended_s": round(time.perf_counter() - t_start, 3),
+            }
         return st, rounds, oot_best, paths
 
     def _merge(
@@ -1047,12 +1069,17 @@ class MergeSearch:
         st: SearchState,
         switch: tuple[float, int] | None = None,
         stop_at_k: int | None = None,
+        resume: bool = False,
     ):
         """Merge from ``st`` until no candidate is left or the deadline; returns
         ``(state, rounds, out_of_time)``.  ``switch = (time, k)``: stop early once
         ``time`` has passed with the state still above ``k``.  ``stop_at_k``: stop
         when a final pass (each set with its 2 nearest) is complete at a k of at
-        least this (a later path that has not beaten the best one)."""
+        least this (0: at the first final pass; each path of several).
+        ``resume``: go on with the final passes of the search that ended at ``st``
+        (its bookkeeping, :data:`_PATH_STATE`, as it left it): they widen."""
+        if resume:
+            return self._merge_loop(st, switch, stop_at_k, verifying=True)
         # failed pairs: key -> version (accepted rounds so far) of the geometry
         # they failed on; a pair is retried only on a newer geometry, at most
         # ``max_tries`` times
@@ -1069,12 +1096,15 @@ class MergeSearch:
         # reach -> seconds: the final passes complete at k = pass_complete_k
         self.pass_complete: dict = {}
         self.pass_complete_k = -1
+        self.reach = self.verify_neighbors
+        return self._merge_loop(st, switch, stop_at_k, verifying=False)
+
+    def _merge_loop(self, st: SearchState, switch, stop_at_k, verifying: bool):
+        """:meth:`_merge`'s rounds and final passes, on the bookkeeping as it is."""
         batch = max(2, st.k // 8)
         rounds = 0
         streak = 0  # failed attempts since the last success
         out_of_time = False
-        verifying = False
-        self.reach = self.verify_neighbors
         while True:
             now = time.perf_counter()
             if now > self.deadline:

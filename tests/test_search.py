@@ -438,17 +438,16 @@ def test_later_search_paths_keep_the_smallest_k_and_say_which_path_it_is():
     r = s.run()
     paths = r.extra["paths"]
     assert [p["path"] for p in paths] == [1, 2, 3, 4]
-    assert paths[0]["ended"] == "on its own"
+    # every path stopped at its first final pass (each set with its 2 nearest)
+    assert {p["ended"] for p in paths} == {"first final pass"}
     best = [p for p in paths if p["best"]]
     assert len(best) == 1 and best[0]["k"] == r.k == min(p["k"] for p in paths)
+    assert best[0]["path"] == min(p["path"] for p in paths if p["k"] == r.k)
     assert r.k < paths[0]["k"]  # c2-192: 27 against 28 in shape order
     assert f"this is path {best[0]['path']} of the 4 search paths" in r.established
-    # a path that did not get below the best stopped at its first final pass
-    for p in paths[1:]:
-        if not p["best"]:
-            assert p["ended"] == "not below the best" and p["k"] >= min(
-                q["k"] for q in paths[: p["path"] - 1]
-            )
+    # then, with time left, the best path's passes widened to every pair of sets
+    assert best[0]["widened"]["reach"] == "all" and best[0]["widened"]["k"] == r.k
+    assert best[0]["widened"]["ended_s"] >= max(p["ended_s"] for p in paths)
     # records of the later paths are labelled; the orders differ from the first's
     later = [rec for rec in r.records if rec.note.startswith("path ")]
     assert {rec.note.split(":")[0] for rec in later} == {"path 2", "path 3", "path 4"}
@@ -458,7 +457,9 @@ def test_later_search_paths_keep_the_smallest_k_and_say_which_path_it_is():
     # the final pass reported is the best path's: every pair tried at its k
     fp = r.extra["final_pass"]
     assert fp["reach"] == "all" and fp["candidates"] == fp["tried_infeasible"] > 0
-    assert min(fp["complete_at_s"].values()) >= best[0]["began_s"]
+    done = fp["complete_at_s"]
+    assert best[0]["began_s"] <= done["2"] <= best[0]["ended_s"] + 1e-3
+    assert done["all"] <= best[0]["widened"]["ended_s"] + 1e-3
     a = s.assignment(r.state.orbit_label, r.state.orbit_perm)
     m, _ = s.measure(r.state.x, a, r.state.slot_bevels)
     assert m.feasible and a.k == r.k
