@@ -496,10 +496,11 @@ def format_run_table(rows: list[dict]) -> str:
             "",
             "### More search paths (default tolerances, `search_paths` = 64)",
             "",
-            "After the first path (the one-path search above, in order of shape) the search "
-            "merges again from the orbits in perturbed orders while the budget lasts; a path that "
-            "has not got below the best k when its first final pass is complete stops there; the "
-            "smallest k is kept. Only for the cases whose first path ends within the budget.",
+            "Each path stops at its first final pass (each set with its 2 nearest); after the "
+            "first (the one-path search above, in order of shape) the search merges again from "
+            "the orbits in perturbed orders while the budget lasts; the smallest k is kept, and "
+            "with time left its final passes widen. Only for the cases whose first path ends "
+            "within the budget.",
             "",
             "| case | N/g | k, one path | k, paths | paths run | k per path | best path | "
             "s to its k_min established | search s |",
