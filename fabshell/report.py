@@ -17,6 +17,7 @@ Agg back end, no screen needed):
 
 from __future__ import annotations
 
+import re
 from collections import Counter
 from pathlib import Path
 
@@ -93,9 +94,19 @@ def _measured(rec: dict) -> bool:
     return bool(rec.get("metrics")) and "volume_spread" in rec["metrics"]
 
 
+def _path(record: dict) -> int:
+    """Which search path a record of the manifest's search is from (its note says
+    "path N: ..." from the second on)."""
+    m = re.match(r"path (\d+): ", record.get("note") or "")
+    return int(m.group(1)) if m else 1
+
+
 def plot_search_curves(man: dict, path: Path) -> None:
     plt = _plt()
     fig, axes = plt.subplots(2, 2, figsize=(11.0, 8.0), dpi=DPI)
+    paths = man.get("k_search_paths") or []
+    n_paths = len(paths)
+    best = next((p["path"] for p in paths if p["best"]), 1)
     for ax, (key, label, unit) in zip(axes.ravel(), SEARCH_METRICS, strict=True):
         # an attempt failed on its vertices alone has its surface deviation
         recs = [r for r in man["search"] if key in (r.get("metrics") or {})]
@@ -107,9 +118,19 @@ def plot_search_curves(man: dict, path: Path) -> None:
             vs = [r["metrics"][key] for r in recs if r["feasible"] == feas]
             if ks:
                 ax.scatter(ks, vs, s=14, c=colour, label=name, alpha=0.75, zorder=3)
-        feas_pts = sorted((r["k"], r["metrics"][key]) for r in recs if r["feasible"])
+        # the line: the feasible k of the path the answer is from (several paths:
+        # the others' points are shown, not joined)
+        feas_pts = sorted(
+            (r["k"], r["metrics"][key]) for r in recs if r["feasible"] and _path(r) == best
+        )
         if feas_pts:
-            ax.plot(*zip(*feas_pts, strict=True), c="tab:green", lw=0.8, alpha=0.6)
+            ax.plot(
+                *zip(*feas_pts, strict=True),
+                c="tab:green",
+                lw=0.8,
+                alpha=0.6,
+                label=f"path {best} (the answer's)" if n_paths > 1 else None,
+            )
         tol = man["metrics"].get(key, {}).get("tolerance")
         if tol is not None:
             ax.axhline(tol, c="k", ls="--", lw=1.0, label=f"tolerance {tol:g} {unit}")
@@ -132,6 +153,8 @@ def plot_search_curves(man: dict, path: Path) -> None:
         if on_vertices:
             note += f" but for the {on_vertices} failed on their vertices, on the surface panel"
         note += ")"
+    if n_paths > 1:
+        note += f"\n({n_paths} search paths; k_min from path {best})"
     fig.suptitle(f"{man['case']}: every k the search tried{note}")
     _save(plt, fig, path)
 
