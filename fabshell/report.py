@@ -101,6 +101,18 @@ def _path(record: dict) -> int:
     return int(m.group(1)) if m else 1
 
 
+def _answer_line(man: dict, key: str) -> list[tuple[int, float]]:
+    """``(k, metric)`` of the feasible records of the path the answer is from, by k:
+    the line of the search curves (with several paths the others' points are shown,
+    not joined)."""
+    best = next((p["path"] for p in man.get("k_search_paths") or [] if p["best"]), 1)
+    return sorted(
+        (r["k"], r["metrics"][key])
+        for r in man["search"]
+        if r["feasible"] and key in (r.get("metrics") or {}) and _path(r) == best
+    )
+
+
 def plot_search_curves(man: dict, path: Path) -> None:
     plt = _plt()
     fig, axes = plt.subplots(2, 2, figsize=(11.0, 8.0), dpi=DPI)
@@ -118,11 +130,7 @@ def plot_search_curves(man: dict, path: Path) -> None:
             vs = [r["metrics"][key] for r in recs if r["feasible"] == feas]
             if ks:
                 ax.scatter(ks, vs, s=14, c=colour, label=name, alpha=0.75, zorder=3)
-        # the line: the feasible k of the path the answer is from (several paths:
-        # the others' points are shown, not joined)
-        feas_pts = sorted(
-            (r["k"], r["metrics"][key]) for r in recs if r["feasible"] and _path(r) == best
-        )
+        feas_pts = _answer_line(man, key)
         if feas_pts:
             ax.plot(
                 *zip(*feas_pts, strict=True),

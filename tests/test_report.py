@@ -153,3 +153,43 @@ def test_a_run_that_meets_no_tolerance_says_so(tmp_path, capsys):
     assert "**NOT all tolerances met: facing_deviation_rad**" in text
     assert "What failed: none could be met" in text and "> 0.001" in text
     assert "kept k from being lower" not in text
+
+
+def test_search_curves_of_several_paths_join_only_the_answers_path(c2_48_package, tmp_path):
+    """Records of a search with several paths are told apart by their notes ("path N:
+    ..." from the second on); the curves' line joins the feasible k of the answer's path
+    only, and a manifest with paths is drawn."""
+    import copy
+
+    from fabshell import report
+
+    def rec(k, feasible, v, note):
+        return {"k": k, "feasible": feasible, "metrics": {"congruence_error_mm": v}, "note": note}
+
+    doc = {
+        "search": [
+            rec(12, True, 0.0, "symmetry orbits"),
+            rec(10, True, 0.1, "round 1"),
+            rec(9, False, 2.0, "final pass (2 nearest)"),
+            rec(11, True, 0.2, "path 2: round 1"),
+            rec(8, True, 0.3, "path 2: round 2"),
+            rec(7, False, 3.0, "path 2: final pass (2 nearest)"),
+            rec(9, True, 0.4, "path 3: round 1"),
+        ],
+        "k_search_paths": [
+            {"path": p, "k": k, "best": p == 2} for p, k in ((1, 10), (2, 8), (3, 9))
+        ],
+    }
+    assert [report._path(r) for r in doc["search"]] == [1, 1, 1, 2, 2, 2, 3]
+    assert report._answer_line(doc, "congruence_error_mm") == [(8, 0.3), (11, 0.2)]
+    doc["k_search_paths"] = None  # one path: every feasible record of the (only) path
+    assert report._answer_line(doc, "congruence_error_mm") == [(10, 0.1), (12, 0.0)]
+    # a real manifest relabelled as three paths, the answer from the first, is drawn
+    code, out, man = c2_48_package
+    many = copy.deepcopy(man)
+    for i, r in enumerate(many["search"]):
+        if i >= len(many["search"]) // 2:
+            r["note"] = f"path 3: {r['note']}"
+    many["k_search_paths"] = [{"path": p, "k": man["k"], "best": p == 1} for p in (1, 2, 3)]
+    report.plot_search_curves(many, tmp_path / "curves.png")
+    assert _read_png(tmp_path / "curves.png").shape[:2] == IMAGES["search_curves.png"]
