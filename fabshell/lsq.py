@@ -75,10 +75,11 @@ def levenberg_marquardt(
         A = (J.T @ J).tocsc()
         h = A.diagonal()
         d = np.where(h > 0, h, 1.0)
+        floor = 1e-12 * d.max()
         accepted = False
         for _ in range(12):
             try:
-                step = -ldl.factor(A, diagonal=h + mu * d + 1e-12 * d.max()).solve(g)
+                step = -ldl.factor(A, diagonal=h + mu * d + floor).solve(g)
             except RuntimeError:
                 mu *= 10
                 continue

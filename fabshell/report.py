@@ -101,11 +101,16 @@ def _path(record: dict) -> int:
     return int(m.group(1)) if m else 1
 
 
+def _best_path(man: dict) -> int:
+    """The search path the answer is from (1 with one path)."""
+    return next((p["path"] for p in man.get("k_search_paths") or [] if p["best"]), 1)
+
+
 def _answer_line(man: dict, key: str) -> list[tuple[int, float]]:
     """``(k, metric)`` of the feasible records of the path the answer is from, by k:
     the line of the search curves (with several paths the others' points are shown,
     not joined)."""
-    best = next((p["path"] for p in man.get("k_search_paths") or [] if p["best"]), 1)
+    best = _best_path(man)
     return sorted(
         (r["k"], r["metrics"][key])
         for r in man["search"]
@@ -116,9 +121,8 @@ def _answer_line(man: dict, key: str) -> list[tuple[int, float]]:
 def plot_search_curves(man: dict, path: Path) -> None:
     plt = _plt()
     fig, axes = plt.subplots(2, 2, figsize=(11.0, 8.0), dpi=DPI)
-    paths = man.get("k_search_paths") or []
-    n_paths = len(paths)
-    best = next((p["path"] for p in paths if p["best"]), 1)
+    n_paths = len(man.get("k_search_paths") or [])
+    best = _best_path(man)
     for ax, (key, label, unit) in zip(axes.ravel(), SEARCH_METRICS, strict=True):
         # an attempt failed on its vertices alone has its surface deviation
         recs = [r for r in man["search"] if key in (r.get("metrics") or {})]

@@ -858,13 +858,13 @@ class MergeSearch:
         orbits_state = st
         # with several paths each stops at its first final pass; the best one's
         # passes widen once the paths are done (_later_paths)
-        first_stop = 0 if self.params.search_paths > 1 else None
+        first_only = self.params.search_paths > 1
         if warm is None:
-            st, rounds, out_of_time = self._merge(st, stop_at_k=first_stop)
+            st, rounds, out_of_time = self._merge(st, first_pass_only=first_only)
         else:
             switch_at = t_start + 0.5 * budget
             st, rounds, out_of_time = self._merge(
-                st, switch=(switch_at, warm.k), stop_at_k=first_stop
+                st, switch=(switch_at, warm.k), first_pass_only=first_only
             )
             if st.k > warm.k:
                 orbits_k = st.k
@@ -878,7 +878,7 @@ class MergeSearch:
                     f"k = {orbits_k})",
                 )
                 call(self.progress, f"k search: continuing from the warm start, k = {warm.k}")
-                st, more, out_of_time = self._merge(warm, stop_at_k=first_stop)
+                st, more, out_of_time = self._merge(warm, first_pass_only=first_only)
                 rounds += more
                 self.warm_start.update(used=True, orbits_k=orbits_k)
                 origin = (
@@ -1033,12 +1033,10 @@ class MergeSearch:
                 f"(the best so far: k = {best[1].k})",
             )
             try:
-                st_p, rp, out_of_time = self._merge(orbits, stop_at_k=0)
+                st_p, rp, out_of_time = self._merge(orbits, first_pass_only=True)
             finally:
                 self.order_noise = None
-            self.records[n_rec:] = [
-                replace(r, note=f"path {path}: {r.note}") for r in self.records[n_rec:]
-            ]
+            self._label_path(n_rec, path)
             paths.append(summary(path, st_p, t_begin, out_of_time))
             # a path cut by the budget counts only if it got below the best
             if st_p.k < best[1].k:
@@ -1051,12 +1049,9 @@ class MergeSearch:
             # time left: the best path's final passes widen (4, 8, ... nearest, every
             # pair); a success there resumes its batches
             n_rec = len(self.records)
-            st, more, oot_best = self._merge(st, resume=True)
+            st, more, oot_best = self._merge_loop(st, None, False, verifying=True)
             rounds += more
-            if i > 0:
-                self.records[n_rec:] = [
-                    replace(r, note=f"path {i + 1}: {r.note}") for r in self.records[n_rec:]
-                ]
+            self._label_path(n_rec, i + 1)
             paths[i]["widened"] = {
                 "k": st.k,
                 "reach": "all" if self.reach >= st.k - 1 else self.reach,
@@ -1064,22 +1059,25 @@ class MergeSearch:
             }
         return st, rounds, oot_best, paths
 
+    def _label_path(self, first_record: int, path: int) -> None:
+        """Prefix the notes of the records from ``first_record`` on with ``path N:``
+        (from the second path on; the report tells the paths apart by it)."""
+        if path > 1:
+            self.records[first_record:] = [
+                replace(r, note=f"path {path}: {r.note}") for r in self.records[first_record:]
+            ]
+
     def _merge(
         self,
         st: SearchState,
         switch: tuple[float, int] | None = None,
-        stop_at_k: int | None = None,
-        resume: bool = False,
+        first_pass_only: bool = False,
     ):
         """Merge from ``st`` until no candidate is left or the deadline; returns
         ``(state, rounds, out_of_time)``.  ``switch = (time, k)``: stop early once
-        ``time`` has passed with the state still above ``k``.  ``stop_at_k``: stop
-        when a final pass (each set with its 2 nearest) is complete at a k of at
-        least this (0: at the first final pass; each path of several).
-        ``resume``: go on with the final passes of the search that ended at ``st``
-        (its bookkeeping, :data:`_PATH_STATE`, as it left it): they widen."""
-        if resume:
-            return self._merge_loop(st, switch, stop_at_k, verifying=True)
+        ``time`` has passed with the state still above ``k``.  ``first_pass_only``:
+        stop once a final pass (each set with its 2 nearest) is complete (each
+        path of several)."""
         # failed pairs: key -> version (accepted rounds so far) of the geometry
         # they failed on; a pair is retried only on a newer geometry, at most
         # ``max_tries`` times
@@ -1097,10 +1095,12 @@ class MergeSearch:
         self.pass_complete: dict = {}
         self.pass_complete_k = -1
         self.reach = self.verify_neighbors
-        return self._merge_loop(st, switch, stop_at_k, verifying=False)
+        return self._merge_loop(st, switch, first_pass_only, verifying=False)
 
-    def _merge_loop(self, st: SearchState, switch, stop_at_k, verifying: bool):
-        """:meth:`_merge`'s rounds and final passes, on the bookkeeping as it is."""
+    def _merge_loop(self, st: SearchState, switch, first_pass_only: bool, verifying: bool):
+        """:meth:`_merge`'s rounds and final passes, on the bookkeeping as it is
+        (:data:`_PATH_STATE`).  ``verifying``: begin with the final passes (to
+        widen those of a search that stopped at ``st``)."""
         batch = max(2, st.k // 8)
         rounds = 0
         streak = 0  # failed attempts since the last success
@@ -1141,7 +1141,7 @@ class MergeSearch:
                     if self.pass_complete_k != st.k:
                         self.pass_complete_k, self.pass_complete = st.k, {}
                     self.pass_complete.setdefault(self.reach, time.perf_counter() - self.t0)
-                    if self.reach >= st.k - 1 or (stop_at_k is not None and st.k >= stop_at_k):
+                    if self.reach >= st.k - 1 or first_pass_only:
                         break
                     # time is left: widen the test, up to every pair of sets
                     self.reach = min(2 * self.reach, st.k - 1)
