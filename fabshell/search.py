@@ -20,7 +20,10 @@ Strategy -- merge from the symmetry orbits, with warm starts:
    while time is left the pass widens (4, 8, ... nearest, up to every pair of
    sets).  If none succeeds, k_min is established as "k_min feasible; each of
    the P merges to k_min - 1 (each set with its R nearest, or every pair)
-   tried and infeasible".  A success resumes the batches.
+   tried and infeasible".  A success resumes the batches.  The near misses
+   of a complete pass (measured, not given up) are tried once more with a
+   heavier damping; when that is what found the last merge, the next pass
+   begins with a few more of the earlier near misses, with that damping.
 4. With ``search_paths`` > 1 each path stops at its first final pass, and
    steps 2-3 run again from the orbits with the candidate orders perturbed,
    path after path while the budget lasts; the path with the smallest k is
@@ -893,8 +896,14 @@ class MergeSearch:
         n_final = sum(
             1 for c in final if self.failed.get(self._pair_key(st, c), -1) == self.version
         )
+        # this geometry's near misses tried again with the heavier damping (a merge
+        # tried so first, as an earlier geometry's near miss, counts when it is one here)
         n_heavy = sum(
-            1 for c in final if self.heavy_failed.get(self._pair_key(st, c), -1) == self.version
+            1
+            for c in final
+            if self.heavy_failed.get(key := self._pair_key(st, c), -1)
+            == self.near_miss.get(key, -2)
+            == self.version
         )
         misses = "the one near miss" if n_heavy == 1 else f"the {n_heavy} near misses"
         again = f" ({misses} among them a second time, with a heavier damping)" if n_heavy else ""
@@ -988,6 +997,8 @@ class MergeSearch:
         "pass_complete",
         "pass_complete_k",
         "reach",
+        "_carried_version",
+        "_heavy_found_last",
     )
 
     def _later_paths(
@@ -1091,6 +1102,8 @@ class MergeSearch:
         self.near_miss: dict = {}
         self.heavy_failed: dict = {}
         self.version = 0
+        self._carried_version = -1
+        self._heavy_found_last = False
         # reach -> seconds: the final passes complete at k = pass_complete_k
         self.pass_complete: dict = {}
         self.pass_complete_k = -1
@@ -1115,23 +1128,34 @@ class MergeSearch:
             if verifying:
                 # every set with its nearest sets, alone, on this geometry: the
                 # test that establishes k_min (a success resumes the batches)
-                todo = self._final_pass_order(
-                    st,
-                    [
-                        c
-                        for c in self.candidates(st, {}, self.reach)
-                        if self.failed.get(self._pair_key(st, c), -1) != self.version
-                    ],
-                )
-                heavy = not todo
-                if heavy:
+                cands = self.candidates(st, {}, self.reach)
+                todo = []
+                if (
+                    self.carry_near_misses
+                    and self._heavy_found_last
+                    and self._carried_version != self.version
+                ):
+                    self._carried_version = self.version  # once per geometry
+                    todo = self._carried_near_misses(st, cands)
+                carried = heavy = bool(todo)
+                if not carried:
+                    todo = self._final_pass_order(
+                        st,
+                        [
+                            c
+                            for c in cands
+                            if self.failed.get(self._pair_key(st, c), -1) != self.version
+                        ],
+                    )
+                    heavy = not todo
+                if heavy and not carried:
                     # the near misses once more with a heavier damping, whose shorter
                     # first steps stay nearer the start (c2-3072 at k = 380: of 100
                     # final-pass merges, 95 near misses; 18 of them kept this way,
                     # none of the five others, docs/optimizer.md)
                     todo = [
                         c
-                        for c in self.candidates(st, {}, self.reach)
+                        for c in cands
                         if self.near_miss.get(key := self._pair_key(st, c), -1) == self.version
                         and self.heavy_failed.get(key, -1) != self.version
                     ]
@@ -1157,12 +1181,15 @@ class MergeSearch:
                 new, _ = self._attempt_stream(
                     st,
                     todo,
-                    f"final pass ({self.reach} nearest)" + (", heavier damping" if heavy else ""),
+                    f"final pass ({self.reach} nearest)"
+                    + (", earlier near misses first" if carried else "")
+                    + (", heavier damping" if heavy else ""),
                     stop,
                     mu0=self.near_miss_mu0 if heavy else None,
                 )
                 if new is None:
                     continue
+                self._heavy_found_last = heavy
                 st, verifying, streak, batch = new, False, 0, 2
                 self.reach = self.verify_neighbors
                 continue
@@ -1196,6 +1223,8 @@ class MergeSearch:
                 for grp in groups:
                     self._fail(st, grp[0])
                 bad = len(groups)
+            if ok:
+                self._heavy_found_last = False
             streak = 0 if ok else streak + bad
             batch = min(2 * batch, max(2, st.k // 2)) if bad == 0 else max(1, ok)
             if streak >= self.max_streak:
@@ -1225,6 +1254,37 @@ class MergeSearch:
     # were within 2.32 and 2.48 times after 2 steps; the tighter stage stops 380
     # more failures a step or more earlier (9-16 % of the single merges' time).
     give_up_schedule = ((2, 3.5), (3, 4.0), (6, 2.0), (9, 1.6))
+
+    # After the heavier damping found a merge, the next pass begins with the next
+    # ``carried_per_pass`` (per worker) earlier near misses in its order, with that
+    # damping.  Measured on c2-3072 (900 s, two workers, fourteenth round): five
+    # times in a row a whole default pass (~1,300 attempts, ~180 s) had kept
+    # nothing and the heavier damping then kept a merge within 1-3 attempts; so
+    # begun, two of four passes kept a merge at their first attempt, and the
+    # search stood at k = 369 at 900 s against 372 (docs/optimizer.md).  It never
+    # runs before a complete pass: c2-192, c1-384, c1-512 and c2-768 (120 s) give
+    # the same k and the same records as without it.
+    carry_near_misses = True
+    carried_per_pass = 3
+
+    def _carried_near_misses(self, st: SearchState, cands: list) -> list:
+        """The final pass's first tries on a new geometry after the heavier damping found
+        the last merge: the next few candidates (in order) that were near misses on an
+        earlier geometry (measured and failed with the default damping) and have
+        not failed the heavier damping since, nor been tried on this geometry."""
+        out = []
+        for c in cands:
+            key = self._pair_key(st, c)
+            miss = self.near_miss.get(key, -1)
+            if (
+                0 <= miss != self.version
+                and self.heavy_failed.get(key, -1) < miss
+                and self.failed.get(key, -1) != self.version
+            ):
+                out.append(c)
+                if len(out) == self.carried_per_pass * max(1, self.workers):
+                    break
+        return out
 
     def _final_pass_order(self, st: SearchState, cands: list) -> list:
         """The final pass's order of its candidate merges: those never tried alone

@@ -210,14 +210,78 @@ def test_final_pass_tries_its_near_misses_again_with_a_heavier_damping(workers):
     assert not any(rec.feasible for rec in after)
     # the near misses of this geometry (single merges measured and failed, in the
     # rounds or the final pass) are the merges the heavier damping tried, once each
+    # (and, first, any earlier geometry's near misses the pass began with)
     now = {key for key, v in s.near_miss.items() if v == s.version}
-    assert now == {key for key, v in s.heavy_failed.items() if v == s.version}
-    assert len(now) == len(heavy) == r.extra["final_pass"]["near_misses_retried_infeasible"]
+    tried_heavy = {key for key, v in s.heavy_failed.items() if v == s.version}
+    carried = [rec for rec in after if "earlier near misses first" in rec.note]
+    assert now <= tried_heavy and len(tried_heavy - now) <= len(carried)
+    assert len(tried_heavy) == len(heavy)
+    assert len(now) == r.extra["final_pass"]["near_misses_retried_infeasible"]
     measured = [rec for rec in after if rec.metrics and "heavier damping" not in rec.note]
     final = [rec for rec in measured if rec.note.startswith("final pass")]
     assert len(final) <= len(now) <= len(measured)
     misses = "the one near miss" if len(now) == 1 else f"the {len(now)} near misses"
     assert f"{misses} among them a second time, with a heavier damping" in r.established
+
+
+def test_after_a_merge_of_the_heavier_damping_the_next_pass_begins_with_earlier_near_misses():
+    """Once the heavier damping has found a merge, the pass on the new geometry first
+    tries, with that damping, the next few merges in its order that were near misses
+    on an earlier geometry and have not failed that damping since (not those
+    already tried on this geometry, nor its own near misses), once per geometry;
+    a merge kept by the default damping turns that off again.  c2-192 from its
+    orbits, one process, with the bookkeeping of a search whose last merge the
+    heavier damping made."""
+    planar = formfound("c2-192").planar.mesh
+    sym = detect_symmetry(planar)
+    planar = symmetrize(planar, sym)
+    s = MergeSearch(planar, build_design_surface(planar), sym, RunParameters(workers=1))
+    st = s.initial_state()
+    s.deadline = float("inf")
+    s.failed, s.tries, s.missed_by, s.near_miss, s.heavy_failed = {}, {}, {}, {}, {}
+    s.pass_complete, s.pass_complete_k, s.reach = {}, -1, s.verify_neighbors
+    s.version, s._carried_version, s._heavy_found_last = 3, -1, True
+    cands = s.candidates(st, {}, s.reach)
+    keys = [s._pair_key(st, c) for c in cands[:9]]
+    for key in keys[5:]:
+        s.near_miss[key] = 1
+    s.near_miss[keys[0]], s.heavy_failed[keys[0]] = 2, 1  # a near miss again since
+    s.near_miss[keys[1]], s.heavy_failed[keys[1]] = 1, 1  # the heavier damping failed it
+    s.near_miss[keys[2]] = 0
+    s.near_miss[keys[3]], s.failed[keys[3]] = 2, 3  # already tried on this geometry
+    s.near_miss[keys[4]] = 3  # a near miss of this geometry: for the pass's end
+    carried = [s._pair_key(st, c) for c in s._carried_near_misses(st, cands)]
+    assert s.carried_per_pass == 3 and carried == [keys[0], keys[2], keys[5]]
+
+    tried = []  # (version, pair key, first damping) of every attempt, in order
+    attempt = s.attempt
+
+    def spy(state, pairs, note, **kw):
+        tried.append((s.version, s._pair_key(state, pairs[0]), kw.get("mu0"), note))
+        return attempt(state, pairs, note, **kw)
+
+    s.attempt = spy
+    n0 = len(s.records)
+    s._merge_loop(st, None, first_pass_only=True, verifying=True)
+    recs = s.records[n0:]
+    assert len(recs) == len(tried)
+    first = [t for t in tried if "earlier near misses first" in t[3]]
+    here = [t[1] for t in first if t[0] == 3]
+    assert here == carried[: len(here)]
+    assert first and first[0] == tried[0] and first[0][1] == carried[0]
+    assert all(t[2] == s.near_miss_mu0 for t in first)
+    # at most one carried stream per geometry, and only after a heavier damping's merge
+    per_version: dict = {}
+    for t in first:
+        per_version[t[0]] = per_version.get(t[0], 0) + 1
+    assert all(n <= s.carried_per_pass for n in per_version.values())
+    heavy_found = True
+    for t, rec in zip(tried, recs, strict=True):
+        if "earlier near misses first" in t[3]:
+            assert heavy_found
+        if rec.feasible:
+            heavy_found = "heavier damping" in rec.note
+    assert s.pass_complete  # the pass was complete all the same
 
 
 def test_a_merge_is_kept_on_the_measured_tolerances_not_the_internal_targets():
