@@ -1129,16 +1129,13 @@ class MergeSearch:
                 # every set with its nearest sets, alone, on this geometry: the
                 # test that establishes k_min (a success resumes the batches)
                 cands = self.candidates(st, {}, self.reach)
-                todo = []
-                if (
-                    self.carry_near_misses
-                    and self._heavy_found_last
-                    and self._carried_version != self.version
-                ):
+                carried = []
+                if self._heavy_found_last and self._carried_version != self.version:
                     self._carried_version = self.version  # once per geometry
-                    todo = self._carried_near_misses(st, cands)
-                carried = heavy = bool(todo)
-                if not carried:
+                    carried = self._carried_near_misses(st, cands)
+                if carried:
+                    todo, heavy = carried, True
+                else:
                     todo = self._final_pass_order(
                         st,
                         [
@@ -1148,17 +1145,17 @@ class MergeSearch:
                         ],
                     )
                     heavy = not todo
-                if heavy and not carried:
-                    # the near misses once more with a heavier damping, whose shorter
-                    # first steps stay nearer the start (c2-3072 at k = 380: of 100
-                    # final-pass merges, 95 near misses; 18 of them kept this way,
-                    # none of the five others, docs/optimizer.md)
-                    todo = [
-                        c
-                        for c in cands
-                        if self.near_miss.get(key := self._pair_key(st, c), -1) == self.version
-                        and self.heavy_failed.get(key, -1) != self.version
-                    ]
+                    if heavy:
+                        # the near misses once more with a heavier damping, whose shorter
+                        # first steps stay nearer the start (c2-3072 at k = 380: of 100
+                        # final-pass merges, 95 near misses; 18 of them kept this way,
+                        # none of the five others, docs/optimizer.md)
+                        todo = [
+                            c
+                            for c in cands
+                            if self.near_miss.get(key := self._pair_key(st, c), -1) == self.version
+                            and self.heavy_failed.get(key, -1) != self.version
+                        ]
                 if not todo:
                     # when this geometry's pass at this reach was complete (seconds since
                     # the search began): at the end, the time k_min was established
@@ -1264,7 +1261,6 @@ class MergeSearch:
     # search stood at k = 369 at 900 s against 372 (docs/optimizer.md).  It never
     # runs before a complete pass: c2-192, c1-384, c1-512 and c2-768 (120 s) give
     # the same k and the same records as without it.
-    carry_near_misses = True
     carried_per_pass = 3
 
     def _carried_near_misses(self, st: SearchState, cands: list) -> list:
