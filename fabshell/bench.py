@@ -186,6 +186,8 @@ RUN_VARIANTS = {
     # default tolerances, as many search paths as the budget holds (run only for the
     # cases whose one-path search ends on its own within the budget)
     "paths": {"search_paths": 64},
+    # default tolerances, one path, single merges with the guarded least squares
+    "guarded": {"guarded_merges": True},
 }
 # each looser variant starts from the package of the stricter one before it
 # (`fabshell run --start-from`): what meets 1 mm meets 3 mm, so k cannot rise
@@ -516,6 +518,27 @@ def format_run_table(rows: list[dict]) -> str:
             lines.append(
                 f"| {c} | {r1['orbits']} | {r1['k']} | {rp['k']} | {len(ps) or 1} | {shown or '-'} "
                 f"| {best} | {t_est} | {rp['search_s']:.1f} |"
+            )
+    rows_g = [(c, by[(c, "default")], by[(c, "guarded")]) for c in cases if (c, "guarded") in by]
+    if rows_g:
+        lines += [
+            "",
+            "### Guarded least squares for single merges (default tolerances, one path, "
+            "`--guarded`)",
+            "",
+            "| case | N/g | k, default | k, guarded | s to k_min established, default | "
+            "s to k_min established, guarded | search s, guarded |",
+            "|---|---:|---:|---:|---:|---:|---:|",
+        ]
+
+        def est(r):
+            t = r.get("t_established")
+            return "not within budget" if t is None else f"{t:.1f}"
+
+        for c, r1, rg in rows_g:
+            lines.append(
+                f"| {c} | {r1['orbits']} | {r1['k']} | {rg['k']} | {est(r1)} | {est(rg)} "
+                f"| {rg['search_s']:.1f} |"
             )
     lines += ["", "How each k_min was established (default tolerances):", ""]
     for c in cases:

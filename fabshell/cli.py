@@ -93,6 +93,14 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
         help="paths of the k search: after the first, N - 1 more merge again from the "
         "orbits in perturbed orders while the budget lasts; the smallest k is kept (1)",
     )
+    g.add_argument(
+        "--guarded",
+        dest="guarded_merges",
+        action="store_true",
+        default=None,
+        help="single merges with the guarded least squares (often fewer sets, sometimes "
+        "more: docs/optimizer.md); with --paths every second path takes the other one",
+    )
 
 
 def _common(p: argparse.ArgumentParser) -> None:

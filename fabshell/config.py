@@ -70,6 +70,7 @@ RUN_SECTIONS = {
         "max_seconds",
         "workers",
         "search_paths",
+        "guarded_merges",
         "w_similarity",
         "w_approximation",
         "w_facing",

@@ -111,6 +111,10 @@ class OptimizeOptions:
     )
     lsq_surface_pull: float = 0.3  # weight of d / tol_surface in least squares (the role of F_a)
     lm_mu0: float = 1e-3  # the first round's damping (x the diagonal of J^T J)
+    lsq_wall: float = 0.0  # weight of the rows beyond the band / planarity targets (0: none)
+    # return the least squares' point of least excess within the reported
+    # tolerances (``give_up_limits``) when the last point misses them
+    return_within: bool = False
     lm_carry_mu: bool = False  # a round starts at the damping the round before ended at
     ks_rho: float = 60.0
     w_similarity: float = 1.0
@@ -146,6 +150,9 @@ class OptimizeResult:
     # with a give-up schedule: (step, how many times the least infeasible point so far
     # missed a reported tolerance) after each least-squares step (the schedule's measure)
     least_excess: tuple[tuple[int, float], ...] = ()
+    # ``return_within``: the point returned is the least squares' point of least
+    # excess within the reported tolerances, not its last one
+    returned_within: bool = False
 
 
 def _half_fold_means(slot: np.ndarray, phi: np.ndarray, count: np.ndarray, n: int) -> np.ndarray:
@@ -751,6 +758,49 @@ class CongruenceProblem:
                 if want_jac:
                     jac = (t.area_grad, QF, -rF * wt * (viol > 0) / (0.05 * ref), [])
             out.append((name, vals, jac))
+        wall = self.opt.lsq_wall
+        if wall > 0:
+            out.extend(self._wall_blocks(t, wall, want_jac))
+        return out
+
+    def _wall_blocks(self, t: _Terms, wall: float, want_jac: bool):
+        """Steep rows ``wall * (|v| - 1)+`` beyond the internal target of the band
+        and planarity tolerances (``v`` their scaled violations): least squares
+        then does not buy congruence with a vertex pushed off the surface or a
+        face bent out of plane beyond its target."""
+        tl = self.tol
+        QF = self.Qidx[self.F]
+        rF, rT, rC = np.sqrt(self.wF), np.sqrt(self.wT), np.sqrt(self.wC)
+        out = []
+
+        def rows(v, dv_scale, r):
+            a = np.abs(v)
+            on = a > 1.0
+            return wall * r * np.sign(v) * np.maximum(a - 1.0, 0.0), wall * r * on * dv_scale
+
+        if tl.planar_m is not None:
+            vals, sc = rows(t.c / tl.planar_m, 1.0 / tl.planar_m, rF)
+            out.append(("planarity wall", vals, (t.c_grad, QF, sc, []) if want_jac else None))
+        names = self.lsq_block_names()
+        if "facing" in names:
+            vals, sc = rows(t.rf / (2 * tl.facing_rad), 1.0 / (2 * tl.facing_rad), rC)
+            jac = None
+            if want_jac:
+                extra = []
+                if self.bevel_mode is BevelMode.MOLD:
+                    for b in (self.beta_a[self.C], self.beta_b[self.C]):
+                        col = self.bevel_col[b]
+                        extra.append((self.ny + col, -sc, col >= 0))
+                jac = (t.phi_grad, t.phi_ids, sc, extra)
+            out.append(("facing wall", vals, jac))
+        if "surface" in names:
+            dist = np.linalg.norm(t.dvec, axis=1)
+            vals, sc = rows(dist / tl.surface_m, 1.0 / tl.surface_m, rT)
+            jac = None
+            if want_jac:
+                unit = t.dvec / np.maximum(dist, 1e-300)[:, None]
+                jac = (unit[:, None, :], self.T[:, None], sc, [])
+            out.append(("surface wall", vals, jac))
         return out
 
     def residuals(self, z) -> np.ndarray:
@@ -880,6 +930,14 @@ def optimize(
     # times the least infeasible point missed a reported tolerance
     least_excess, least_worst = excess(w0, limits), w0
     excess_steps: list[tuple[int, float]] = []
+    # The point of least excess over the *reported* tolerances among those the
+    # least squares reached.  The rounds aim at the internal targets, inside those
+    # tolerances, and a reweighted round can leave a point that met them for one
+    # that misses them (c2-3072: 23 of 40 final-pass merges); that point is
+    # returned instead of the last one when only it meets them.
+    reported = dict(p.opt.give_up_limits)
+    within = _Within(reported)
+    within.offer(z, w0)
     gave_up = None
     # one factorisation object for every round: the pattern of J^T J changes
     # only where hinges switch on, so most steps are numeric refactorisations
@@ -895,6 +953,7 @@ def optimize(
         def stalled(it, zz, history=history, done_before=lm_iterations):
             nonlocal gave_up, least_excess, least_worst
             w = p.worst(zz)
+            within.offer(zz, w)
             history.append(max(w.values()))
             if limits:
                 e = excess(w, limits)
@@ -956,6 +1015,16 @@ def optimize(
             if f2 or max(p.worst(z2).values()) < worst_now:
                 z, feasible = z2, f2
         status += f"; nlopt {p.opt.algorithm}: {st2}"
+    returned_within = (
+        p.opt.return_within
+        and gave_up is None
+        and within.z is not None
+        and not within.meets(p.worst(z))
+    )
+    if returned_within:
+        z = within.z
+        feasible = p.feasible(z)
+        status += "; returned the point within the reported tolerances (the last one misses them)"
     return OptimizeResult(
         vertices=p.vertices(z),
         bevels=p.slot_bevels(z).copy(),
@@ -970,7 +1039,33 @@ def optimize(
         z=z,
         gave_up=gave_up,
         least_excess=tuple(excess_steps),
+        returned_within=bool(returned_within),
     )
+
+
+class _Within:
+    """The first point offered that meets every reported tolerance in the
+    optimizer's terms (``worst[b] <= reported[b]`` for each reported block, and
+    the collapse guard ``area <= 1``), then any with a smaller excess.  Whether
+    it is a result is decided by the measure of its solids, not here."""
+
+    def __init__(self, reported: dict[str, float]):
+        self.reported = reported
+        self.z: np.ndarray | None = None
+        self.excess = np.inf
+
+    def meets(self, worst: dict[str, float]) -> bool:
+        return (
+            bool(self.reported)
+            and excess(worst, self.reported) <= 1.0
+            and worst.get("area", 0.0) <= 1.0
+        )
+
+    def offer(self, z: np.ndarray, worst: dict[str, float]) -> None:
+        if self.meets(worst):
+            e = excess(worst, self.reported)
+            if e < self.excess:
+                self.z, self.excess = np.array(z, copy=True), e
 
 
 def excess(worst: dict[str, float], limits: dict[str, float]) -> float:

@@ -98,6 +98,16 @@ PARAMETERS: dict[str, tuple] = {
         "paths of the k search: after the first, each merges again from the orbits in a "
         "perturbed order while the budget lasts; the smallest k is kept",
     ),
+    "guarded_merges": (
+        False,
+        None,
+        None,
+        "",
+        "optimize single merges with the guarded least squares (steep rows beyond the "
+        "surface, planarity and facing targets; its best point within the tolerances when the "
+        "last one misses them); "
+        "with several paths, every second path takes the other one",
+    ),
 }
 
 
@@ -123,6 +133,7 @@ class RunParameters:
     max_seconds: float = 120.0
     workers: int = 0
     search_paths: int = 1
+    guarded_merges: bool = False
     extra: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self):

@@ -196,13 +196,16 @@ def give_up_limits(params: RunParameters, tol: InternalTolerances) -> tuple[tupl
 _WORKER_SEARCH = None
 
 
-def _attempt_in_worker(st: SearchState, pairs, note: str, mu0: float | None = None):
-    """One attempt in a worker: (new state or None, its records)."""
+def _attempt_in_worker(
+    st: SearchState, pairs, note: str, mu0: float | None = None, guarded: bool = False
+):
+    """One attempt in a worker: (new state or None, its records).  ``guarded``:
+    the parent's path's least squares (the worker was forked before the path began)."""
     s = _WORKER_SEARCH
     s.progress = None  # only the parent reports progress
     s.records = []
     s.restore_projection_starts()
-    new, _, _ = s.attempt(st, pairs, note, give_up=True, mu0=mu0)
+    new, _, _ = s.attempt(st, pairs, note, give_up=True, mu0=mu0, guarded=guarded)
     return new, list(s.records)
 
 
@@ -275,6 +278,8 @@ class MergeSearch:
         self.reach = self.verify_neighbors  # nearest sets per set in the final pass (widens)
         # (seed, path): candidate orders perturbed for the search's later paths; None: shape order
         self.order_noise: tuple[int, int] | None = None
+        # single merges with the guarded least squares (attempt); per path
+        self.guarded = bool(params.guarded_merges)
         self.t0 = time.perf_counter()
         e = mesh.edges
         mid = 0.5 * (mesh.vertices[e[:, 0]] + mesh.vertices[e[:, 1]])
@@ -566,6 +571,7 @@ class MergeSearch:
         thorough: bool = False,
         give_up: bool = False,
         mu0: float | None = None,
+        guarded: bool | None = None,
     ):
         """Merge ``pairs`` and optimize from ``st``; returns (new state or None, metrics, result).
 
@@ -579,6 +585,14 @@ class MergeSearch:
 
         ``mu0``: the least squares' first damping, if not the options' (the
         heavier damping of the final pass's second try of its near misses).
+
+        ``guarded`` (default: the path's :attr:`guarded`): a single merge
+        (``give_up``) is optimized with the guarded least squares: steep rows
+        beyond the surface, planarity and facing targets
+        (``OptimizeOptions.lsq_wall`` = :attr:`GUARD_WALL`), and the point of
+        least excess within the reported tolerances returned when the last one
+        misses them (``return_within``).  Whether it is kept is decided by the
+        measure of its solids, as always.
 
         The metrics returned: None for an attempt given up (not measured) or
         with degenerate elements, the :class:`VertexMetrics` for one whose
@@ -600,6 +614,8 @@ class MergeSearch:
             )
         elif not give_up:
             prob.opt = replace(self.opt, give_up_schedule=())
+        elif self.guarded if guarded is None else guarded:
+            prob.opt = replace(prob.opt, lsq_wall=self.GUARD_WALL, return_within=True)
         if mu0 is not None:
             prob.opt = replace(prob.opt, lm_mu0=mu0, lm_carry_mu=True)
         z0 = prob.initial_z()
@@ -627,6 +643,8 @@ class MergeSearch:
                 max(over, key=over.get) if over else None,
             )
             return None, None, (prob, res, a)
+        if res.returned_within:
+            note += " (guarded: its point within the tolerances)"
         bevels = res.bevels
         vm, vertex_part = self.measure_vertices(res.vertices)
         if vm.failing():
@@ -999,6 +1017,7 @@ class MergeSearch:
         "reach",
         "_carried_version",
         "_heavy_found_last",
+        "guarded",
     )
 
     def _later_paths(
@@ -1023,6 +1042,7 @@ class MergeSearch:
                 "began_s": round(t_begin - t_start, 3),
                 "ended_s": round(time.perf_counter() - t_start, 3),
                 "ended": "budget" if oot else "first final pass",
+                "least_squares": "guarded" if self.guarded else "default",
                 "best": False,
             }
 
@@ -1037,11 +1057,16 @@ class MergeSearch:
                 break
             t_begin = time.perf_counter()
             n_rec = len(self.records)
-            self.order_noise = (int(self.params.seed), path)
+            # even paths take the other least squares for single merges; path 2 in
+            # the order of shape, the later ones in perturbed orders
+            self.guarded = bool(self.params.guarded_merges) != (path % 2 == 0)
+            self.order_noise = (int(self.params.seed), path) if path >= 3 else None
             call(
                 self.progress,
-                f"k search: path {path} of {n_paths}, from the orbits in a perturbed order "
-                f"(the best so far: k = {best[1].k})",
+                f"k search: path {path} of {n_paths}, from the orbits "
+                + ("in a perturbed order" if path >= 3 else "in the order of shape")
+                + (", guarded least squares" if self.guarded else "")
+                + f" (the best so far: k = {best[1].k})",
             )
             try:
                 st_p, rp, out_of_time = self._merge(orbits, first_pass_only=True)
@@ -1233,6 +1258,13 @@ class MergeSearch:
     # the least squares' first damping (x the diagonal of J^T J; the options' is
     # 1e-3) in the final pass's second try of its near misses
     near_miss_mu0 = 1.0
+    # The weight of the guarded least squares' steep rows beyond the surface,
+    # planarity and facing targets (OptimizeOptions.lsq_wall).  Measured on 40
+    # final-pass merges from one c2-3072 geometry (k = 413, fifteenth round): 5
+    # kept with the default least squares, 27 returning the point within the
+    # tolerances alone, 34 / 38 / 37 with it and walls of 3 / 10 / 30; the walls
+    # alone kept 3 (docs/optimizer.md).
+    GUARD_WALL = 10.0
     verify_neighbors = 2
     # A single merge's attempt is given up when, after 2 least-squares steps,
     # every point so far missed some reported tolerance more than 3.5 times, after
@@ -1410,7 +1442,9 @@ class MergeSearch:
                 if c is None:
                     return
                 grp = group(c)
-                pending.append((grp, pool.submit(_attempt_in_worker, st, grp, note, mu0)))
+                pending.append(
+                    (grp, pool.submit(_attempt_in_worker, st, grp, note, mu0, self.guarded))
+                )
 
         submit()
         winner = None
@@ -1542,7 +1576,9 @@ class MergeSearch:
             ahead_note = f"{note}, ahead"
             pool = self._worker_pool()
             if len(groups) == 1:
-                future = pool.submit(_attempt_in_worker, st, groups[0], ahead_note)
+                future = pool.submit(
+                    _attempt_in_worker, st, groups[0], ahead_note, None, self.guarded
+                )
             else:
                 future = pool.submit(_batch_in_worker, st, groups, ahead_note)
             self._ahead[key] = (st, ahead_note, future)

@@ -491,3 +491,31 @@ def test_pattern_ldl_hands_heavily_filled_factors_to_cholmod(rng):
         bl = rng.normal(size=A.shape[0])
         assert np.allclose(light.factor(A).solve(bl), np.linalg.solve(A.toarray(), bl))
         assert light.backend == "qdldl" and not light._heavy
+
+
+def test_guard_rows_match_finite_differences_and_act_only_beyond_the_targets(rng):
+    """The guarded least squares' steep rows (``lsq_wall``): one per surface,
+    planarity and facing item, zero while the item is inside its internal target,
+    ``wall`` times the excess beyond it (times the root of its orbit's count), and
+    their Jacobian matches finite differences."""
+    from dataclasses import replace
+
+    p = problem("c2-48", 9)
+    z0 = p.initial_z()
+    n0 = len(p.residuals(z0))
+    p.opt = replace(p.opt, lsq_wall=10.0)
+    p._jac_pattern = None  # the rows are part of the pattern
+    blocks = ("planarity", "facing", "surface")
+    for scale in (0.0, 0.01, 0.03):
+        z = z0 + rng.normal(scale=scale, size=p.nz)
+        v = p.scaled_violations(z)
+        walls = p.residuals(z)[n0:]
+        assert len(walls) == sum(len(v[b]) for b in blocks)
+        beyond = np.concatenate([v[b] for b in blocks]) - 1.0
+        assert np.array_equal(walls != 0.0, beyond > 0.0)
+        lo = 10.0 * np.maximum(beyond, 0.0)  # orbit counts >= 1
+        assert np.all(np.abs(walls) >= lo - 1e-9)
+    assert np.count_nonzero(walls) > 0
+    D = directions(rng, p.nz)
+    ref = (p.jacobian(z) @ D.T).T
+    assert np.abs(fd_directional(p.residuals, z, D) - ref).max() <= 1e-6 * np.abs(ref).max()

@@ -527,3 +527,59 @@ def test_later_search_paths_keep_the_smallest_k_and_say_which_path_it_is():
     a = s.assignment(r.state.orbit_label, r.state.orbit_perm)
     m, _ = s.measure(r.state.x, a, r.state.slot_bevels)
     assert m.feasible and a.k == r.k
+
+
+def _walked_c2_192(steps: int):
+    """A c2-192 search (one process) and the geometry its first ``steps`` kept single
+    merges reach (each the first of the 2-nearest candidates that is kept)."""
+    planar = formfound("c2-192").planar.mesh
+    sym = detect_symmetry(planar)
+    planar = symmetrize(planar, sym)
+    s = MergeSearch(planar, build_design_surface(planar), sym, RunParameters(workers=1))
+    s.deadline = float("inf")
+    st = s.initial_state()
+    for _ in range(steps):
+        for c in s.candidates(st, {}, 2):
+            new, _, _ = s.attempt(st, s._with_mirror(st, c), "walk", give_up=True)
+            if new is not None:
+                st = new
+                break
+    return s, st
+
+
+def test_the_guarded_least_squares_keeps_merges_the_default_loses():
+    """From one c2-192 geometry (k = 36), the first 14 single merges of the final
+    pass, each optimized with the default and with the guarded least squares: the
+    guarded one keeps every merge the default keeps and some it loses; every kept
+    result meets every tolerance when its solids are measured again.  Where the
+    guarded least squares returns its point within the tolerances, that point meets
+    the reported limits in the optimizer's terms, and the same least squares without
+    the fallback ends at a point that misses them."""
+    from dataclasses import replace
+
+    from fabshell.optimize import excess, optimize
+
+    s, st = _walked_c2_192(12)
+    assert st.k == 36
+    cands = s.candidates(st, {}, 2)[:21]
+    kept = {}
+    for i, c in enumerate(cands):
+        grp = s._with_mirror(st, c)
+        for guarded in (False, True):
+            new, _, (prob, res, a) = s.attempt(st, grp, "test", give_up=True, guarded=guarded)
+            kept[i, guarded] = new is not None
+            if new is not None:
+                m, _ = s.measure(new.x, a, new.slot_bevels)
+                assert m.feasible
+            if guarded and res.returned_within:
+                limits = dict(s.opt.give_up_limits)
+                assert excess(res.worst, limits) <= 1.0 and res.worst["area"] <= 1.0
+                assert "returned the point within" in res.status
+                prob.opt = replace(prob.opt, return_within=False)
+                plain = optimize(prob, prob.initial_z())
+                assert excess(plain.worst, limits) > 1.0 and not plain.returned_within
+                kept["within", i] = True
+    default = {i for i in range(len(cands)) if kept[i, False]}
+    guarded = {i for i in range(len(cands)) if kept[i, True]}
+    assert default <= guarded and len(guarded) > len(default)
+    assert any(k[0] == "within" for k in kept)  # the fallback ran at least once
