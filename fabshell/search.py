@@ -924,7 +924,20 @@ class MergeSearch:
             == self.version
         )
         misses = "the one near miss" if n_heavy == 1 else f"the {n_heavy} near misses"
-        again = f" ({misses} among them a second time, with a heavier damping)" if n_heavy else ""
+        again = [f"{misses} among them a second time, with a heavier damping"] if n_heavy else []
+        # the last stage: the 2-nearest merges once more with the other least squares
+        n_other = sum(
+            1
+            for c in self.candidates(st, {}, self.verify_neighbors)
+            if self.other_failed.get(self._pair_key(st, c), -1) == self.version
+        )
+        if n_other:
+            other_lsq = "default" if self.guarded else "guarded"
+            again.append(
+                f"then the {n_other} merges of each set with its {self.verify_neighbors} "
+                f"nearest once more, with the {other_lsq} least squares"
+            )
+        again = f" ({'; '.join(again)})" if again else ""
         every_pair = self.reach >= st.k - 1
         reach = (
             "every pair of sets"
@@ -976,7 +989,8 @@ class MergeSearch:
             best = next(p for p in paths if p["best"])
             est += (
                 f"; this is path {best['path']} of the {len(paths)} search paths run (the first "
-                f"in order of shape, the others in perturbed orders, each from the orbits), "
+                f"in order of shape, the second in order of shape with the other least squares, "
+                f"the others in perturbed orders with either in turn, each from the orbits), "
                 f"k per path: {', '.join(str(p['k']) for p in paths)}"
             )
         final_pass = {
@@ -984,6 +998,7 @@ class MergeSearch:
             "candidates": n_cand,
             "tried_infeasible": n_final,
             "near_misses_retried_infeasible": n_heavy,
+            "other_least_squares_infeasible": n_other,
             "complete_at_s": {
                 ("all" if r >= st.k - 1 else str(r)): round(t, 3) for r, t in passes.items()
             },
@@ -1011,6 +1026,7 @@ class MergeSearch:
         "missed_by",
         "near_miss",
         "heavy_failed",
+        "other_failed",
         "version",
         "pass_complete",
         "pass_complete_k",
@@ -1126,6 +1142,8 @@ class MergeSearch:
         # damping failed too: pair key -> version, as ``failed``
         self.near_miss: dict = {}
         self.heavy_failed: dict = {}
+        # single merges the path's other least squares failed too (the last stage)
+        self.other_failed: dict = {}
         self.version = 0
         self._carried_version = -1
         self._heavy_found_last = False
@@ -1158,6 +1176,7 @@ class MergeSearch:
                 if self._heavy_found_last and self._carried_version != self.version:
                     self._carried_version = self.version  # once per geometry
                     carried = self._carried_near_misses(st, cands)
+                other = False  # the last stage: the path's other least squares
                 if carried:
                     todo, heavy = carried, True
                 else:
@@ -1187,27 +1206,43 @@ class MergeSearch:
                     if self.pass_complete_k != st.k:
                         self.pass_complete_k, self.pass_complete = st.k, {}
                     self.pass_complete.setdefault(self.reach, time.perf_counter() - self.t0)
-                    if self.reach >= st.k - 1 or first_pass_only:
+                    if first_pass_only:
                         break
-                    # time is left: widen the test, up to every pair of sets
-                    self.reach = min(2 * self.reach, st.k - 1)
-                    call(
-                        self.progress,
-                        f"k search: k = {st.k}, final pass widened to each set with its "
-                        f"{self.reach} nearest",
-                    )
-                    continue
+                    if self.reach >= st.k - 1:
+                        # every pair tried, time left: the 2-nearest merges once more
+                        # with the path's other least squares (the guarded one keeps
+                        # merges the default loses, docs/optimizer.md); a success
+                        # resumes the batches
+                        todo = self._other_stage(st) if self.other_stage else []
+                        if not todo:
+                            break
+                        other, heavy = True, False
+                    else:
+                        # time is left: widen the test, up to every pair of sets
+                        self.reach = min(2 * self.reach, st.k - 1)
+                        call(
+                            self.progress,
+                            f"k search: k = {st.k}, final pass widened to each set with its "
+                            f"{self.reach} nearest",
+                        )
+                        continue
                 stop = self.deadline
                 if switch is not None and st.k > switch[1]:  # not yet switch[0] (loop top)
                     stop = min(stop, switch[0])
                 new, _ = self._attempt_stream(
                     st,
                     todo,
-                    f"final pass ({self.reach} nearest)"
+                    f"final pass ({self.verify_neighbors if other else self.reach} nearest)"
                     + (", earlier near misses first" if carried else "")
-                    + (", heavier damping" if heavy else ""),
+                    + (", heavier damping" if heavy else "")
+                    + (
+                        f", {'default' if self.guarded else 'guarded'} least squares"
+                        if other
+                        else ""
+                    ),
                     stop,
                     mu0=self.near_miss_mu0 if heavy else None,
+                    guarded=(not self.guarded) if other else None,
                 )
                 if new is None:
                     continue
@@ -1265,6 +1300,9 @@ class MergeSearch:
     # tolerances alone, 34 / 38 / 37 with it and walls of 3 / 10 / 30; the walls
     # alone kept 3 (docs/optimizer.md).
     GUARD_WALL = 10.0
+    # the final pass's last stage: every candidate once more with the path's other
+    # least squares (measured, docs/optimizer.md)
+    other_stage = True
     verify_neighbors = 2
     # A single merge's attempt is given up when, after 2 least-squares steps,
     # every point so far missed some reported tolerance more than 3.5 times, after
@@ -1294,6 +1332,16 @@ class MergeSearch:
     # runs before a complete pass: c2-192, c1-384, c1-512 and c2-768 (120 s) give
     # the same k and the same records as without it.
     carried_per_pass = 3
+
+    def _other_stage(self, st: SearchState) -> list:
+        """The final pass's last stage on ``st``, once every pair of sets has been
+        tried: the candidates of the 2-nearest pass, in its order of shape, that
+        the path's other least squares has not yet failed on this geometry."""
+        return [
+            c
+            for c in self.candidates(st, {}, self.verify_neighbors)
+            if self.other_failed.get(self._pair_key(st, c), -1) != self.version
+        ]
 
     def _carried_near_misses(self, st: SearchState, cands: list) -> list:
         """The final pass's first tries on a new geometry after the heavier damping found
@@ -1358,26 +1406,38 @@ class MergeSearch:
         return groups
 
     def _attempt_each(
-        self, st: SearchState, groups: list, note: str, mu0: float | None = None
+        self,
+        st: SearchState,
+        groups: list,
+        note: str,
+        mu0: float | None = None,
+        guarded: bool | None = None,
     ) -> SearchState | None:
         """Try each merge group (a pair and its mirror image) alone from ``st`` in this
         process, in order, up to the first feasible one; the infeasible ones are
         marked failed.  (Several processes: :meth:`_attempt_stream`.)"""
         for grp in groups:
-            new, _, _ = self.attempt(st, grp, note, give_up=True, mu0=mu0)
-            self._outcome(st, grp, new, self.records[-1], mu0)
+            new, _, _ = self.attempt(st, grp, note, give_up=True, mu0=mu0, guarded=guarded)
+            self._outcome(st, grp, new, self.records[-1], mu0, guarded)
             if new is not None:
                 self.version += 1
                 call(self.progress, f"k search: k = {new.k} feasible")
                 return new
         return None
 
-    def _outcome(self, st: SearchState, grp: list, new, rec: SearchRecord, mu0) -> None:
+    def _outcome(
+        self, st: SearchState, grp: list, new, rec: SearchRecord, mu0, guarded=None
+    ) -> None:
         """Book a single merge's attempt from ``st``: how far it missed, and when it
         failed, that it did (with the default damping; a near miss, measured and
-        failed, is offered to the heavier damping's pass) or, with ``mu0``, that the
-        heavier damping failed too."""
+        failed, is offered to the heavier damping's pass), or, with ``mu0``, that the
+        heavier damping failed too, or, with ``guarded`` other than the path's, that
+        the other least squares failed too."""
         key = self._pair_key(st, grp[0])
+        if guarded is not None and guarded != self.guarded:
+            if new is None:
+                self.other_failed[key] = self.version
+            return
         if mu0 is not None:
             if new is None:
                 self.heavy_failed[key] = self.version
@@ -1397,13 +1457,15 @@ class MergeSearch:
         resolve: bool = False,
         ahead: int | None = None,
         mu0: float | None = None,
+        guarded: bool | None = None,
     ) -> tuple[SearchState | None, int]:
         """Try each candidate merge (with its mirror image) alone from ``st``, in order,
         until one is feasible or the clock passes ``stop``; returns that state (or
         None) and how many failed before it.  ``resolve``: recompute each pair's
         correspondence for ``st`` first (as a round does); ``ahead``: attempts in
         flight (default three per worker); ``mu0``: the attempts' first damping
-        (:meth:`attempt`; the near misses' pass).
+        (:meth:`attempt`; the near misses' pass); ``guarded``: their least squares
+        (default: the path's; the other one in the final pass's last stage).
 
         The final pass, and a round's single merges: in the worker processes, a
         few attempts ahead of the one whose result is read next, so that a
@@ -1423,7 +1485,7 @@ class MergeSearch:
             for c in cands:
                 if time.perf_counter() > stop:
                     break
-                new = self._attempt_each(st, [group(c)], note, mu0)
+                new = self._attempt_each(st, [group(c)], note, mu0, guarded)
                 if new is not None:
                     return new, failed
                 failed += 1
@@ -1435,6 +1497,7 @@ class MergeSearch:
         todo = iter(cands)
         pending: deque = deque()
         ahead = 3 * self.workers if ahead is None else ahead
+        lsq = self.guarded if guarded is None else guarded
 
         def submit() -> None:
             while len(pending) < ahead and time.perf_counter() <= stop:
@@ -1442,9 +1505,7 @@ class MergeSearch:
                 if c is None:
                     return
                 grp = group(c)
-                pending.append(
-                    (grp, pool.submit(_attempt_in_worker, st, grp, note, mu0, self.guarded))
-                )
+                pending.append((grp, pool.submit(_attempt_in_worker, st, grp, note, mu0, lsq)))
 
         submit()
         winner = None
@@ -1452,7 +1513,7 @@ class MergeSearch:
             grp, future = pending.popleft()
             new, recs = future.result()
             self.records.extend(recs)
-            self._outcome(st, grp, new, recs[-1], mu0)
+            self._outcome(st, grp, new, recs[-1], mu0, guarded)
             if new is not None:
                 winner = new
                 break

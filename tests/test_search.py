@@ -179,15 +179,25 @@ def test_search_with_time_left_tries_every_pair_of_sets():
     assert list(done)[0] == "2" and list(done)[-1] == "all"
     assert list(done.values()) == sorted(done.values())
 
+    # then, time left, the last stage: the 2-nearest merges once more with the guarded
+    # least squares, after every pair was tried, each failed (c2-48 stays at 9)
+    last_stage = [rec for rec in after if "guarded least squares" in rec.note]
+    passes = [rec for rec in after if rec not in last_stage]
+
     def times(reach):
-        return [rec.at_s for rec in after if rec.note.startswith(f"final pass ({reach} nearest)")]
+        return [rec.at_s for rec in passes if rec.note.startswith(f"final pass ({reach} nearest)")]
 
     for reach, t in done.items():
         if reach != "all":
             nxt = times(min(2 * int(reach), r.k - 1))
             assert max(times(reach), default=0.0) <= t < min(nxt, default=float("inf"))
-    assert max(rec.at_s for rec in r.records) <= done["all"] <= r.seconds
+    assert max(rec.at_s for rec in passes) <= done["all"] <= r.seconds
     assert f"each set with its 2 nearest was complete {done['2']:.1f} s" in r.established
+    n2 = len(s.candidates(r.state, {}, 2))
+    assert len(last_stage) == fp["other_least_squares_infeasible"] == n2 > 0
+    assert all(rec.note.startswith("final pass (2 nearest)") for rec in last_stage)
+    assert min(rec.at_s for rec in last_stage) >= done["all"]
+    assert f"then the {n2} merges of each set with its 2 nearest once more" in r.established
 
 
 @pytest.mark.parametrize("workers", [1, 2])
@@ -195,11 +205,13 @@ def test_final_pass_tries_its_near_misses_again_with_a_heavier_damping(workers):
     """c2-192 (in this process, and in two workers): at the final k every merge
     measured and failed on the final geometry (a near miss, not given up) was tried
     a second time with the heavier damping and failed; no other merge was; the
-    package's count says so."""
+    package's count says so.  (Without the last stage, the other least squares: its
+    success here would leave a final geometry with no near misses to test.)"""
     planar = formfound("c2-192").planar.mesh
     sym = detect_symmetry(planar)
     planar = symmetrize(planar, sym)
     s = MergeSearch(planar, build_design_surface(planar), sym, RunParameters(workers=workers))
+    s.other_stage = False
     r = s.run()
     assert (workers > 1) == any("side by side" in rec.note for rec in r.records)
     assert r.feasible and r.extra["final_pass"]["reach"] == "all"
@@ -583,3 +595,29 @@ def test_the_guarded_least_squares_keeps_merges_the_default_loses():
     guarded = {i for i in range(len(cands)) if kept[i, True]}
     assert default <= guarded and len(guarded) > len(default)
     assert any(k[0] == "within" for k in kept)  # the fallback ran at least once
+
+
+def test_the_last_stage_tries_the_2_nearest_merges_with_the_guarded_least_squares():
+    """c2-192, one process, with time left: once every pair of sets has been tried,
+    the 2-nearest merges are tried once more with the guarded least squares; here one
+    is kept, re-measured feasible, and the search goes on from it to a smaller k than
+    the same search without that stage; the final geometry's stage failed on every
+    2-nearest merge."""
+    planar = formfound("c2-192").planar.mesh
+    sym = detect_symmetry(planar)
+    planar = symmetrize(planar, sym)
+    results = {}
+    for stage in (False, True):
+        s = MergeSearch(planar, build_design_surface(planar), sym, RunParameters(workers=1))
+        s.other_stage = stage
+        results[stage] = (s, s.run())
+    (_, r0), (s1, r1) = results[False], results[True]
+    assert not any("guarded least squares" in rec.note for rec in r0.records)
+    kept = [rec for rec in r1.records if rec.feasible and "guarded least squares" in rec.note]
+    assert kept and all(rec.note.startswith("final pass (2 nearest)") for rec in kept)
+    assert r1.k < r0.k and r1.feasible and r1.extra["final_pass"]["reach"] == "all"
+    a = s1.assignment(r1.state.orbit_label, r1.state.orbit_perm)
+    m, _ = s1.measure(r1.state.x, a, r1.state.slot_bevels)
+    assert m.feasible and a.k == r1.k
+    n2 = len(s1.candidates(r1.state, {}, 2))
+    assert r1.extra["final_pass"]["other_least_squares_infeasible"] == n2
