@@ -915,7 +915,9 @@ def optimize(
     tolerance (it may still get there: the aggregates target the max, least
     squares the sum), or always with ``options.polish``.  The best point
     seen (feasible with the lowest ``F_t``, else the least infeasible) is
-    returned.
+    returned; with ``options.return_within``, when that point misses a
+    reported tolerance (``give_up_limits``) and a least-squares point met
+    them all, that point (of least excess) instead (``returned_within``).
     """
     p = problem
     t0 = time.perf_counter()
@@ -935,8 +937,7 @@ def optimize(
     # tolerances, and a reweighted round can leave a point that met them for one
     # that misses them (c2-3072: 23 of 40 final-pass merges); that point is
     # returned instead of the last one when only it meets them.
-    reported = dict(p.opt.give_up_limits)
-    within = _Within(reported)
+    within = _Within(dict(p.opt.give_up_limits) if p.opt.return_within else {})
     within.offer(z, w0)
     gave_up = None
     # one factorisation object for every round: the pattern of J^T J changes

@@ -24,10 +24,16 @@ Strategy -- merge from the symmetry orbits, with warm starts:
    of a complete pass (measured, not given up) are tried once more with a
    heavier damping; when that is what found the last merge, the next pass
    begins with a few more of the earlier near misses, with that damping.
+   Once every pair has been tried and time is left, the 2-nearest merges are
+   tried once more with the other least squares (the guarded one for a
+   default search; ``guarded_merges`` makes it the search's own for single
+   merges).
 4. With ``search_paths`` > 1 each path stops at its first final pass, and
-   steps 2-3 run again from the orbits with the candidate orders perturbed,
-   path after path while the budget lasts; the path with the smallest k is
-   the answer, and with time left its final passes widen as in step 3.
+   steps 2-3 run again from the orbits, path after path while the budget
+   lasts: path 2 in the order of shape with the other least squares, the
+   later ones with the candidate orders perturbed and the two least squares
+   in turn; the path with the smallest k is the answer, and with time left
+   its final passes widen as in step 3.
 
 Every attempt is recorded (k, feasible, every metric, seconds): the
 convergence curves of the paper's Figs. 10-12.  k never rises above N/g,
