@@ -720,13 +720,7 @@ class CongruenceProblem:
                 h, d = hinge(t.rf / (2 * tl.facing_rad))
                 vals = rC * wt * h
                 if want_jac:
-                    scale = rC * wt * d / (2 * tl.facing_rad)
-                    extra = []
-                    if self.bevel_mode is BevelMode.MOLD:
-                        for b in (self.beta_a[self.C], self.beta_b[self.C]):
-                            col = self.bevel_col[b]
-                            extra.append((self.ny + col, -scale, col >= 0))
-                    jac = (t.phi_grad, t.phi_ids, scale, extra)
+                    jac = self._facing_jac(t, rC * wt * d / (2 * tl.facing_rad))
             elif name == "surface":
                 # the band's hinge, plus a weak pull towards the surface (the role
                 # of F_a) so that vertices do not use up the band needlessly
@@ -763,6 +757,17 @@ class CongruenceProblem:
             out.extend(self._wall_blocks(t, wall, want_jac))
         return out
 
+    def _facing_jac(self, t: _Terms, scale: np.ndarray):
+        """The Jacobian block of rows ``scale * rf`` over the contacts: the fold
+        angles' local gradients, and with mold bevels ``-scale`` on the two bevel
+        columns of each contact (``rf`` = fold - bevel sum)."""
+        extra = []
+        if self.bevel_mode is BevelMode.MOLD:
+            for b in (self.beta_a[self.C], self.beta_b[self.C]):
+                col = self.bevel_col[b]
+                extra.append((self.ny + col, -scale, col >= 0))
+        return (t.phi_grad, t.phi_ids, scale, extra)
+
     def _wall_blocks(self, t: _Terms, wall: float, want_jac: bool):
         """Steep rows ``wall * (|v| - 1)+`` beyond the internal target of the band
         and planarity tolerances (``v`` their scaled violations): least squares
@@ -784,15 +789,7 @@ class CongruenceProblem:
         names = self.lsq_block_names()
         if "facing" in names:
             vals, sc = rows(t.rf / (2 * tl.facing_rad), 1.0 / (2 * tl.facing_rad), rC)
-            jac = None
-            if want_jac:
-                extra = []
-                if self.bevel_mode is BevelMode.MOLD:
-                    for b in (self.beta_a[self.C], self.beta_b[self.C]):
-                        col = self.bevel_col[b]
-                        extra.append((self.ny + col, -sc, col >= 0))
-                jac = (t.phi_grad, t.phi_ids, sc, extra)
-            out.append(("facing wall", vals, jac))
+            out.append(("facing wall", vals, self._facing_jac(t, sc) if want_jac else None))
         if "surface" in names:
             dist = np.linalg.norm(t.dvec, axis=1)
             vals, sc = rows(dist / tl.surface_m, 1.0 / tl.surface_m, rT)

@@ -930,7 +930,7 @@ class MergeSearch:
             == self.version
         )
         misses = "the one near miss" if n_heavy == 1 else f"the {n_heavy} near misses"
-        again = [f"{misses} among them a second time, with a heavier damping"] if n_heavy else []
+        retries = [f"{misses} among them a second time, with a heavier damping"] if n_heavy else []
         # the last stage: the 2-nearest merges once more with the other least squares
         n_other = sum(
             1
@@ -938,12 +938,11 @@ class MergeSearch:
             if self.other_failed.get(self._pair_key(st, c), -1) == self.version
         )
         if n_other:
-            other_lsq = "default" if self.guarded else "guarded"
-            again.append(
+            retries.append(
                 f"then the {n_other} merges of each set with its {self.verify_neighbors} "
-                f"nearest once more, with the {other_lsq} least squares"
+                f"nearest once more, with the {self._other_lsq} least squares"
             )
-        again = f" ({'; '.join(again)})" if again else ""
+        again = f" ({'; '.join(retries)})" if retries else ""
         every_pair = self.reach >= st.k - 1
         reach = (
             "every pair of sets"
@@ -1241,11 +1240,7 @@ class MergeSearch:
                     f"final pass ({self.verify_neighbors if other else self.reach} nearest)"
                     + (", earlier near misses first" if carried else "")
                     + (", heavier damping" if heavy else "")
-                    + (
-                        f", {'default' if self.guarded else 'guarded'} least squares"
-                        if other
-                        else ""
-                    ),
+                    + (f", {self._other_lsq} least squares" if other else ""),
                     stop,
                     mu0=self.near_miss_mu0 if heavy else None,
                     guarded=(not self.guarded) if other else None,
@@ -1338,6 +1333,11 @@ class MergeSearch:
     # runs before a complete pass: c2-192, c1-384, c1-512 and c2-768 (120 s) give
     # the same k and the same records as without it.
     carried_per_pass = 3
+
+    @property
+    def _other_lsq(self) -> str:
+        """The name of the least squares the path's single merges do not use."""
+        return "default" if self.guarded else "guarded"
 
     def _other_stage(self, st: SearchState) -> list:
         """The final pass's last stage on ``st``, once every pair of sets has been
