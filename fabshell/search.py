@@ -20,7 +20,8 @@ Strategy -- merge from the symmetry orbits, with warm starts:
    while time is left the pass widens (4, 8, ... nearest, up to every pair of
    sets).  If none succeeds, k_min is established as "k_min feasible; each of
    the P merges to k_min - 1 (each set with its R nearest, or every pair)
-   tried and infeasible".  A success resumes the batches.  The near misses
+   tried and infeasible".  A success continues the pass from the new
+   geometry (every candidate untried there).  The near misses
    of a complete pass (measured, not given up) are tried once more with a
    heavier damping; when that is what found the last merge, the next pass
    begins with a few more of the earlier near misses, with that damping.
@@ -1175,7 +1176,8 @@ class MergeSearch:
                 break
             if verifying:
                 # every set with its nearest sets, alone, on this geometry: the
-                # test that establishes k_min (a success resumes the batches)
+                # test that establishes k_min (a success continues it from the new
+                # geometry)
                 cands = self.candidates(st, {}, self.reach)
                 carried = []
                 if self._heavy_found_last and self._carried_version != self.version:
@@ -1217,7 +1219,7 @@ class MergeSearch:
                         # every pair tried, time left: the 2-nearest merges once more
                         # with the path's other least squares (the guarded one keeps
                         # merges the default loses, docs/optimizer.md); a success
-                        # resumes the batches
+                        # continues the pass
                         todo = self._other_stage(st) if self.other_stage else []
                         if not todo:
                             break
@@ -1248,7 +1250,9 @@ class MergeSearch:
                 if new is None:
                     continue
                 self._heavy_found_last = heavy
-                st, verifying, streak, batch = new, False, 0, 2
+                # a success continues the pass from the new geometry (not the batches:
+                # chain_final_pass)
+                st, verifying, streak, batch = new, self.chain_final_pass, 0, 2
                 self.reach = self.verify_neighbors
                 continue
             cands = [
@@ -1304,6 +1308,16 @@ class MergeSearch:
     # the final pass's last stage: every candidate once more with the path's other
     # least squares (measured, docs/optimizer.md)
     other_stage = True
+    # A final-pass merge kept continues the pass from its geometry, with every
+    # 2-nearest merge untried there, instead of resuming the rounds of batches.
+    # Measured (sixteenth round, 120 s, two workers, one run each against the
+    # fifteenth round's benchmark): c2-3072 396 against 411 (its first pass began
+    # at k = 446, 29 s; then 318 single merges, 33 kept, where the batches of the
+    # rounds had cost 1-2 s each and mostly failed), c1-912 187 against 191,
+    # c2-768 100 with its 2-nearest pass complete at 24.2 s against 28.1 s,
+    # c1-768 118 (at 63.4 s against 71.4 s), c1-384 47, c2-192 27, c2-48 9,
+    # c1-512 72 against 71 (docs/optimizer.md).
+    chain_final_pass = True
     verify_neighbors = 2
     # A single merge's attempt is given up when, after 2 least-squares steps,
     # every point so far missed some reported tolerance more than 3.5 times, after

@@ -621,3 +621,41 @@ def test_the_last_stage_tries_the_2_nearest_merges_with_the_guarded_least_square
     assert m.feasible and a.k == r1.k
     n2 = len(s1.candidates(r1.state, {}, 2))
     assert r1.extra["final_pass"]["other_least_squares_infeasible"] == n2
+
+
+def test_a_final_pass_merge_continues_the_pass_from_its_geometry():
+    """c2-192, one process: once the first final pass has begun, a merge it keeps is
+    followed by the pass on the new geometry (single merges, every 2-nearest merge
+    untried there), not by rounds of batches as with ``chain_final_pass`` off; the
+    answer is re-measured feasible and no pair failed on the final geometry is
+    offered again."""
+    planar = formfound("c2-192").planar.mesh
+    sym = detect_symmetry(planar)
+    planar = symmetrize(planar, sym)
+    runs = {}
+    for chain in (True, False):
+        s = MergeSearch(planar, build_design_surface(planar), sym, RunParameters(workers=1))
+        s.chain_final_pass = chain
+        runs[chain] = (s, s.run())
+
+    def after_first_pass(r):
+        first = next(i for i, rec in enumerate(r.records) if rec.note.startswith("final pass"))
+        return r.records[first:]
+
+    (s, r), (_, r_off) = runs[True], runs[False]
+    after = after_first_pass(r)
+    kept = [i for i, rec in enumerate(after) if rec.feasible]
+    assert kept and all(after[i].note.startswith("final pass") for i in kept)
+    assert all(rec.note.startswith("final pass") for rec in after)
+    # the record after each kept merge is the pass on its geometry: one k lower
+    for i in kept:
+        if i + 1 < len(after):
+            assert after[i + 1].k == after[i].k - 1 or after[i + 1].merges > 1
+    off = after_first_pass(r_off)
+    first_kept = next(i for i, rec in enumerate(off) if rec.feasible)
+    assert any(rec.note.startswith("round") for rec in off[first_kept:])
+    assert r.feasible and r.extra["final_pass"]["reach"] == "all"
+    a = s.assignment(r.state.orbit_label, r.state.orbit_perm)
+    m, _ = s.measure(r.state.x, a, r.state.slot_bevels)
+    assert m.feasible and a.k == r.k
+    assert not s.candidates(r.state, {k for k, v in s.failed.items() if v == s.version}, 2)
