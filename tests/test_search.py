@@ -11,11 +11,14 @@ from fabshell.surface import build_design_surface
 from fabshell.symmetry import detect_symmetry, symmetrize
 
 
-def _search(workers: int) -> MergeSearch:
-    planar = formfound("c2-48").planar.mesh
+def _search(workers: int, case: str = "c2-48", **params) -> MergeSearch:
+    """A search of ``case``'s symmetrized planar shell with ``RunParameters(workers, **params)``."""
+    planar = formfound(case).planar.mesh
     sym = detect_symmetry(planar)
     planar = symmetrize(planar, sym)
-    return MergeSearch(planar, build_design_surface(planar), sym, RunParameters(workers=workers))
+    return MergeSearch(
+        planar, build_design_surface(planar), sym, RunParameters(workers=workers, **params)
+    )
 
 
 def test_side_by_side_search_is_deterministic_and_feasible():
@@ -207,10 +210,7 @@ def test_final_pass_tries_its_near_misses_again_with_a_heavier_damping(workers):
     a second time with the heavier damping and failed; no other merge was; the
     package's count says so.  (Without the last stage, the other least squares: its
     success here would leave a final geometry with no near misses to test.)"""
-    planar = formfound("c2-192").planar.mesh
-    sym = detect_symmetry(planar)
-    planar = symmetrize(planar, sym)
-    s = MergeSearch(planar, build_design_surface(planar), sym, RunParameters(workers=workers))
+    s = _search(workers, "c2-192")
     s.other_stage = False
     r = s.run()
     assert (workers > 1) == any("side by side" in rec.note for rec in r.records)
@@ -244,10 +244,7 @@ def test_after_a_merge_of_the_heavier_damping_the_next_pass_begins_with_earlier_
     a merge kept by the default damping turns that off again.  c2-192 from its
     orbits, one process, with the bookkeeping of a search whose last merge the
     heavier damping made."""
-    planar = formfound("c2-192").planar.mesh
-    sym = detect_symmetry(planar)
-    planar = symmetrize(planar, sym)
-    s = MergeSearch(planar, build_design_surface(planar), sym, RunParameters(workers=1))
+    s = _search(1, "c2-192")
     st = s.initial_state()
     s.deadline = float("inf")
     s.failed, s.tries, s.missed_by, s.near_miss, s.heavy_failed = {}, {}, {}, {}, {}
@@ -506,11 +503,7 @@ def test_later_search_paths_keep_the_smallest_k_and_say_which_path_it_is():
 
     with pytest.raises(InputError, match="search_paths"):
         RunParameters(search_paths=0)
-    planar = formfound("c2-192").planar.mesh
-    sym = detect_symmetry(planar)
-    planar = symmetrize(planar, sym)
-    params = RunParameters(workers=1, max_seconds=600.0, search_paths=4)
-    s = MergeSearch(planar, build_design_surface(planar), sym, params)
+    s = _search(1, "c2-192", max_seconds=600.0, search_paths=4)
     r = s.run()
     paths = r.extra["paths"]
     assert [p["path"] for p in paths] == [1, 2, 3, 4]
@@ -544,10 +537,7 @@ def test_later_search_paths_keep_the_smallest_k_and_say_which_path_it_is():
 def _walked_c2_192(steps: int):
     """A c2-192 search (one process) and the geometry its first ``steps`` kept single
     merges reach (each the first of the 2-nearest candidates that is kept)."""
-    planar = formfound("c2-192").planar.mesh
-    sym = detect_symmetry(planar)
-    planar = symmetrize(planar, sym)
-    s = MergeSearch(planar, build_design_surface(planar), sym, RunParameters(workers=1))
+    s = _search(1, "c2-192")
     s.deadline = float("inf")
     st = s.initial_state()
     for _ in range(steps):
@@ -603,12 +593,9 @@ def test_the_last_stage_tries_the_2_nearest_merges_with_the_guarded_least_square
     is kept, re-measured feasible, and the search goes on from it to a smaller k than
     the same search without that stage; the final geometry's stage failed on every
     2-nearest merge."""
-    planar = formfound("c2-192").planar.mesh
-    sym = detect_symmetry(planar)
-    planar = symmetrize(planar, sym)
     results = {}
     for stage in (False, True):
-        s = MergeSearch(planar, build_design_surface(planar), sym, RunParameters(workers=1))
+        s = _search(1, "c2-192")
         s.other_stage = stage
         results[stage] = (s, s.run())
     (_, r0), (s1, r1) = results[False], results[True]
@@ -629,12 +616,9 @@ def test_a_final_pass_merge_continues_the_pass_from_its_geometry():
     untried there), not by rounds of batches as with ``chain_final_pass`` off; the
     answer is re-measured feasible and no pair failed on the final geometry is
     offered again."""
-    planar = formfound("c2-192").planar.mesh
-    sym = detect_symmetry(planar)
-    planar = symmetrize(planar, sym)
     runs = {}
     for chain in (True, False):
-        s = MergeSearch(planar, build_design_surface(planar), sym, RunParameters(workers=1))
+        s = _search(1, "c2-192")
         s.chain_final_pass = chain
         runs[chain] = (s, s.run())
 
