@@ -226,6 +226,8 @@ class Case:
     symmetry_g: int
     build_base: Callable[[], QuadMesh] = field(repr=False)
     paper: PaperFigures | None = None
+    #: the paper's supports put free vertices below the ground (c1-912's corners)
+    below_ground: bool = False
 
     def plan(self, extra_levels: int = 0) -> QuadMesh:
         return subdivide(self.build_base(), self.level + extra_levels)
@@ -344,11 +346,13 @@ _register(
         "c1-912",
         "c1-912",
         0,
-        "rectangle, 24 x 38 grid; every boundary vertex a support except the four corners",
+        "rectangle, 24 x 38 grid; every boundary vertex a support except the four corners "
+        "(planar quads put the free corners 0.6 m below the ground)",
         _RISE["c1-912"],
         2,
         _c1_912,
         _PAPER["c1-912"],
+        below_ground=True,
     )
 )
 _register(

@@ -16,6 +16,17 @@ from . import __version__
 from .errors import ConvergenceError, FabshellError, InputError
 
 
+def _edges_or_auto(text: str) -> int | str:
+    if text == "auto":
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected a number of edges or auto, got {text!r}"
+        ) from None
+
+
 def _add_input_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("case", nargs="?", help="built-in case (see `fabshell cases`)")
     p.add_argument("--mesh", metavar="FILE.obj", help="a plan (quad mesh, z = 0) from a file")
@@ -27,7 +38,23 @@ def _add_input_args(p: argparse.ArgumentParser) -> None:
         "sides:xmin,ymax, lowest, ids:1,2,3, or FILE.json with vertex ids",
     )
     p.add_argument("--level", type=int, help="extra subdivision levels (default 0)")
-    p.add_argument("--rise", type=float, metavar="M", help="rise of the highest vertex, metres")
+    p.add_argument(
+        "--release-corners",
+        type=_edges_or_auto,
+        nargs="?",
+        const="auto",
+        metavar="EDGES",
+        help="free the supports at corners where planar quads would lie flat, and those within "
+        "EDGES boundary edges of them (no number: auto, 2 edges, or 1 where 2 would free most "
+        "of the supports)",
+    )
+    p.add_argument(
+        "--rise",
+        type=float,
+        metavar="M",
+        help="rise of the highest vertex, metres (a plan from a file: 0.2 x its shorter "
+        "extent in plan)",
+    )
     p.add_argument(
         "--solver",
         choices=["newton", "dr"],
@@ -69,6 +96,19 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
         default=None,
         help="keep the form-found shell even when its faces tilt over 0.35 rad from the "
         "design surface (default: fair it)",
+    )
+    g.add_argument(
+        "--tol-form-kept",
+        type=float,
+        metavar="FRACTION",
+        help="largest vertex move from the form-found shell, and the rise lost, as a fraction "
+        "of the form-found rise (0.25)",
+    )
+    g.add_argument(
+        "--allow-below-ground",
+        action="store_true",
+        default=None,
+        help="accept a planar shell with vertices below the ground the supports stand on",
     )
     g.add_argument(
         "--allow-flip",
@@ -234,13 +274,20 @@ def _shell_input(args, cfg: dict | None = None):
         mesh = None
     supports = _pick(args.supports, cfg, "input", "supports")
     level = _pick(args.level, cfg, "input", "level", 0)
+    release = _pick(getattr(args, "release_corners", None), cfg, "input", "release_corners", 0)
     formfound = bool(
         _pick(getattr(args, "formfound", None) or None, cfg, "input", "formfound", False)
     )
     if case and mesh:
         raise InputError("give either a CASE or --mesh FILE.obj, not both")
     if mesh:
-        return load_mesh_file(mesh, supports, level=level, formfound=formfound)
+        return load_mesh_file(
+            mesh, supports, level=level, formfound=formfound, release_corners=release
+        )
+    if release:
+        raise InputError(
+            "--release-corners applies to --mesh; a built-in case has its own supports"
+        )
     if supports:
         raise InputError("--supports applies to --mesh; a built-in case has its own supports")
     if formfound:
@@ -256,7 +303,13 @@ def _formfind_options(args, shell, cfg: dict | None = None):
     cfg = cfg or {}
     rise = _pick(args.rise, cfg, "formfind", "rise_m", shell.rise_m)
     if rise is None and not shell.source.get("formfound"):
-        raise InputError("a plan from a file needs --rise M (height of the highest vertex, metres)")
+        from .inputs import DEFAULT_RISE_FRACTION, default_rise_m
+
+        rise = default_rise_m(shell.mesh)
+        print(
+            f"rise: {rise:.3g} m (the default for a plan: {DEFAULT_RISE_FRACTION:g} x its shorter "
+            "extent in plan; --rise M to choose)"
+        )
     ff = cfg.get("formfind", {})
     return FormFindOptions(
         solver=_pick(args.solver, cfg, "formfind", "solver", "newton"),
@@ -282,6 +335,7 @@ def effective_config(shell, ff, params, out: Path, brep: bool, start_from=None) 
             mesh=str(Path(src["mesh_file"]).resolve()),
             supports=supports,
             formfound=bool(src.get("formfound")),
+            release_corners=src.get("release_corners_edges", 0),
         )
     if start_from:
         inp["start_from"] = str(Path(start_from).resolve())
@@ -540,6 +594,20 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("fabshell: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # a geometry the code cannot handle: never a bare traceback
+        if getattr(args, "verbose", False):
+            traceback.print_exc()
+        from .progress import last_stage
+
+        stage = last_stage()
+        where = f" during {stage!r}" if stage else ""
+        print(
+            f"fabshell: internal error{where}: {type(exc).__name__}: {exc}. The input reached a "
+            "case fabshell does not handle; --verbose shows the traceback (please report it "
+            "with the input)",
+            file=sys.stderr,
+        )
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

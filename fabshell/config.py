@@ -34,6 +34,12 @@ INPUT_KEYS = {
         'support rules for mesh, e.g. ["boundary"], ["sides:ymin,ymax"], ["supports.json"]',
     ),
     "level": (0, "extra subdivision levels"),
+    "release_corners": (
+        0,
+        "with a support rule for mesh: free the supports at corners where planar quads would "
+        'lie flat, and those within this many boundary edges of them (0: none; "auto": 2, or 1 '
+        "where 2 would free most of the supports)",
+    ),
     "formfound": (False, "the mesh is already form-found (3D): start at planarization"),
     "start_from": (
         None,
@@ -43,7 +49,8 @@ INPUT_KEYS = {
 FORMFIND_KEYS = {
     "rise_m": (
         None,
-        "rise of the highest vertex, m (cases have their own; a plan from a file needs it)",
+        "rise of the highest vertex, m (cases have their own; a plan from a file: 0.2 x its "
+        "shorter extent in plan)",
     ),
     "solver": ("newton", "newton (fast) or dr (the paper's explicit relaxation)"),
     "rest_length_factor": (1.0, "spring rest length / plan length"),
@@ -54,7 +61,7 @@ OUTPUT_KEYS = {
     "brep": (True, "write the STEP/IGES files"),
 }
 RUN_SECTIONS = {
-    "shape": ["fairing"],
+    "shape": ["fairing", "tol_form_kept", "allow_below_ground"],
     "elements": ["thickness_m", "bevel_mode"],
     "tolerances": [
         "criteria",
@@ -156,6 +163,14 @@ def _check_input_types(inp: dict, ff: dict, out: dict, path) -> None:
             "level",
             v,
             "allowed 0 to 8",
+        )
+    if "release_corners" in inp:
+        v = inp["release_corners"]
+        need(
+            v == "auto" or (isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 64),
+            "release_corners",
+            v,
+            'give a number of boundary edges (0 to 64) or "auto"',
         )
     if "formfound" in inp:
         need(isinstance(inp["formfound"], bool), "formfound", inp["formfound"], "true or false")

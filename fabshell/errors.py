@@ -23,6 +23,13 @@ class ConvergenceError(FabshellError):
     exit_code = 3
 
 
+class FormError(FabshellError):
+    """The planar-quad shell has lost the form-found one (flat, collapsed faces,
+    below the ground); no package is written.  Exit code of infeasibility."""
+
+    exit_code = 3
+
+
 class BRepError(FabshellError):
     """An OpenCascade solid could not be built or is invalid.
 

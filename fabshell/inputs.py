@@ -26,6 +26,8 @@ class ShellInput:
     ``name``: case name or file stem.  ``rise_m``: the case's rise (None
     for a user's mesh unless given).  ``source``: a dict for the manifest.
     ``mesh`` is ``subdivide(base, levels)``; form finding climbs the levels.
+    ``below_ground_allowed``: the input itself asks for vertices below the
+    ground (a built-in case that reproduces the paper's supports).
     """
 
     mesh: QuadMesh
@@ -34,6 +36,7 @@ class ShellInput:
     source: dict
     base: QuadMesh | None = None
     levels: int = 0
+    below_ground_allowed: bool = False
 
 
 def load_case(name: str, level: int = 0) -> ShellInput:
@@ -55,7 +58,25 @@ def load_case(name: str, level: int = 0) -> ShellInput:
         {"case": name, "level": level},
         case.build_base(),
         case.level + level,
+        case.below_ground,
     )
+
+
+#: the rise of a plan given without one: this fraction of its shorter extent in plan
+DEFAULT_RISE_FRACTION = 0.2
+
+
+#: ``release_corners = "auto"``: the edges tried, in order ...
+AUTO_RELEASE_EDGES = (2, 1)
+#: ... until this share of the supports is kept
+AUTO_RELEASE_KEEP = 0.4
+
+
+def default_rise_m(mesh: QuadMesh) -> float:
+    """The rise given to a plan without ``--rise``: :data:`DEFAULT_RISE_FRACTION` x the
+    shorter side of its bounding box in plan (a 10 x 10 m square rises 2 m)."""
+    ext = np.ptp(mesh.vertices[:, :2], axis=0)
+    return float(DEFAULT_RISE_FRACTION * np.min(ext))
 
 
 def load_mesh_file(
@@ -63,17 +84,28 @@ def load_mesh_file(
     supports: list[str] | None,
     level: int = 0,
     formfound: bool = False,
+    release_corners: int | str = 0,
 ) -> ShellInput:
     """A user's quad mesh from OBJ.
 
     ``supports``: support rules (:mod:`fabshell.supports`); when None, a
     ``<name>.tags.json`` sidecar next to the file is used if there is one.
-    A plan (``formfound`` False) must be flat (one z); its faces are turned
-    counter-clockwise seen from +z if they all run the other way, and it is
-    moved to z = 0 (the support plane).  A form-found mesh keeps its
-    geometry; its faces must be counter-clockwise seen from above
-    (outward normals up), else they are all reversed.
+    The mesh is repaired first (:mod:`fabshell.hygiene`: vertices closer than
+    1e-6 x its size welded, faces wound against their neighbours turned
+    round; ``source["repairs"]`` says what changed); support ids are the
+    file's.  A plan (``formfound`` False) must be flat (one z); its faces are
+    turned counter-clockwise seen from +z, and it is moved to z = 0 (the
+    support plane).  A form-found mesh keeps its geometry; its faces must be
+    counter-clockwise seen from above (outward normals up), else they are
+    all reversed.  ``release_corners`` > 0: the supports at corners where
+    planar quads would be forced onto the ground, and those within that many
+    boundary edges of them, become free (:func:`fabshell.formcheck.release_corners`);
+    ``"auto"``: :data:`AUTO_RELEASE_EDGES`, the first that keeps at least
+    :data:`AUTO_RELEASE_KEEP` of the supports.
     """
+    from .formcheck import release_corners as release
+    from .hygiene import repair
+
     path = Path(path)
     if not path.is_file():
         raise InputError(f"mesh file {path} does not exist")
@@ -82,15 +114,24 @@ def load_mesh_file(
     faces = obj.faces
     if level < 0:
         raise InputError(f"--level must be >= 0, got {level}")
+    if release_corners != "auto" and (
+        isinstance(release_corners, bool)
+        or not isinstance(release_corners, int)
+        or release_corners < 0
+    ):
+        raise InputError(
+            f"--release-corners must be a number of edges >= 0 or auto, got {release_corners!r}"
+        )
     bad = np.flatnonzero(~np.all(np.isfinite(v), axis=1))
     if bad.size:
         from .errors import format_ids
 
         raise InputError(f"{path}: vertices {format_ids(bad)} have NaN or infinite coordinates")
+    size = float(np.max(np.ptp(v, axis=0))) if len(v) else 0.0
+    v, faces, repairs = repair(v, faces, 1e-6 * max(size, 1e-300))
     z_offset = 0.0
     if not formfound:
         zr = float(np.ptp(v[:, 2])) if len(v) else 0.0
-        size = float(np.max(np.ptp(v[:, :2], axis=0))) if len(v) else 0.0
         if zr > 1e-9 * max(size, 1.0):
             raise InputError(
                 f"{path}: the mesh is not a plan (z varies by {zr:.4g} m); give a flat plan, "
@@ -110,16 +151,17 @@ def load_mesh_file(
             faces = faces[:, ::-1].copy()
     mesh = QuadMesh(v, faces)
     if supports:
-        mask = support_mask(mesh, supports)
+        mask = support_mask(mesh, supports, repairs.vertex_map)
         rule = list(supports)
     elif tags_path(path).is_file():
         ids = read_vertex_ids(tags_path(path), "support")
-        if ids.size and ids.max() >= mesh.n_vertices:
+        if ids.size and ids.max() >= len(repairs.vertex_map):
             raise InputError(
-                f"{tags_path(path)}: support ids exceed the mesh's {mesh.n_vertices} vertices"
+                f"{tags_path(path)}: support ids exceed the file's {len(repairs.vertex_map)} vertices"
             )
         mask = np.zeros(mesh.n_vertices, bool)
-        mask[ids] = True
+        ids = repairs.vertex_map[ids]
+        mask[ids[ids >= 0]] = True
         rule = [str(tags_path(path))]
     else:
         raise InputError(
@@ -127,6 +169,24 @@ def load_mesh_file(
             "or another rule (see fabshell formfind --help)"
         )
     base = mesh.with_tags(tags_from_supports(mesh, mask))
+    released: list[int] = []
+    if release_corners:
+        fine = subdivide(base, level)
+        if release_corners == "auto":
+            for edges in AUTO_RELEASE_EDGES:
+                kept = release(base, fine, edges)
+                if kept.sum() >= AUTO_RELEASE_KEEP * mask.sum():
+                    break
+            release_corners = edges
+        else:
+            kept = release(base, fine, release_corners)
+        released = np.flatnonzero(mask & ~kept).tolist()
+        if not kept.any():
+            raise InputError(
+                f"--release-corners {release_corners} releases every support of {path.name}; "
+                "give fewer edges (--release-corners 1) or other supports"
+            )
+        base = mesh.with_tags(tags_from_supports(mesh, kept))
     mesh = subdivide(base, level)
     return ShellInput(
         mesh,
@@ -138,6 +198,9 @@ def load_mesh_file(
             "level": level,
             "plan_z_offset_m": z_offset,
             "formfound": formfound,
+            "repairs": repairs.to_dict() | {"lines": repairs.lines()},
+            "release_corners_edges": release_corners,
+            "released_supports": released,
         },
         base,
         level,

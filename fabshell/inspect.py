@@ -370,6 +370,29 @@ def inspect_package(folder: str | Path, iges: bool = True, progress=None) -> Ins
             and (pm["tolerance"] is None or planar <= pm["tolerance"]),
         )
     )
+    fk = tol.get("form_kept")
+    relaxed_obj = folder / "mesh" / "relaxed.obj"
+    if fk and relaxed_obj.is_file():
+        # re-measured from the two meshes on disk, not from the manifest's figures
+        x0 = read_obj(relaxed_obj).vertices
+        x = read_obj(folder / "mesh" / "planar.obj").vertices
+        ground = float(x0[:, 2].min())  # a plan's supports stand on its lowest level
+        rise0 = float(x0[:, 2].max()) - ground
+        frac = float(np.linalg.norm(x - x0, axis=1).max()) / rise0
+        kept = (float(x[:, 2].max()) - ground) / rise0
+        low = min(float(x[:, 2].min()), float(obj.vertices[:, 2].min())) - ground
+        ok = frac <= fk["tolerance"] and kept >= 1.0 - fk["tolerance"]
+        ok = ok and (fk["allow_below_ground"] or low >= -1e-3)
+        ins.checks.append(
+            Check(
+                "form kept: largest move / rise (mesh/relaxed.obj, planar.obj)",
+                frac,
+                fk["value"],
+                fk["tolerance"],
+                ok and fk["pass"] and abs(frac - fk["value"]) <= 1e-6,
+                f"rise kept {kept:.0%}, lowest vertex {low:.3g} m",
+            )
+        )
     if iges:
         t = time.perf_counter()
         call(progress, "inspect: reading assembly.igs")

@@ -93,6 +93,23 @@ def build_manifest(r) -> dict:
             }
         )
     metrics = r.metrics.to_dict()
+    form_ok = True
+    if r.form_kept is not None:
+        # the planar shell's figures (SPEC section 7); the final shell's rise and ground
+        fin = r.form_kept_final
+        form_ok = r.form_kept.passed and (fin is None or fin.ground_passed)
+        metrics["form_kept"] = r.form_kept.to_dict() | {
+            "pass": form_ok,
+            "final": None
+            if fin is None
+            else {
+                "rise_kept": fin.rise_kept,
+                "min_z_m": fin.min_z_m,
+                "vertices_below_ground": int(fin.below_ground.size),
+                "max_move_m": fin.max_move_m,
+                "mean_move_m": fin.mean_move_m,
+            },
+        }
     search = [rec.to_dict() for rec in r.search.records]
     sizes = sorted((len(m) for m in members), reverse=True)
     params = r.params.to_dict()
@@ -114,8 +131,8 @@ def build_manifest(r) -> dict:
         "k_established": r.search.established,
         "k_final_pass": r.search.extra.get("final_pass"),
         "k_search_paths": r.search.extra.get("paths"),
-        "feasible": bool(r.metrics.feasible),
-        "failing": r.metrics.failing(),
+        "feasible": bool(r.metrics.feasible and form_ok),
+        "failing": r.metrics.failing() + ([] if form_ok else ["form_kept"]),
         "metrics": metrics,
         "mean_edge_length_m": r.stage.relaxed.mesh.mean_edge_length()
         if r.stage and r.stage.relaxed

@@ -26,6 +26,17 @@ from .mesh import QuadMesh
 # planarized area, and turns at most this far from the design surface's normal.
 MIN_AREA_RATIO = 0.5
 MAX_ORIENTATION_RAD = 0.5
+# ... and no edge shorter than this share of its face's longest edge: two
+# (nearly) coincident vertices make a triangle posing as a quad, which OCCT
+# rejects as a solid.  The built-in cases' smallest share is 0.16 (c1-512).
+MIN_EDGE_RATIO = 0.05
+
+
+def edge_ratios(P: np.ndarray) -> np.ndarray:
+    """``(f,)``: shortest over longest edge of each face, ``P`` ``(f, 4, 3)``."""
+    e = np.linalg.norm(P - np.roll(P, -1, axis=1), axis=2)
+    return e.min(axis=1) / np.maximum(e.max(axis=1), 1e-300)
+
 
 # Faces of an element, outward, as vertex indices into its 8 vertices
 # (bottom 0-3, top 4-7; the bottom runs counter-clockwise about the outward
@@ -167,6 +178,7 @@ class Metrics:
     per_element_congruence_mm: np.ndarray
     per_cluster_volume_spread: np.ndarray
     folded_solids: int = 0
+    edge_ratio_min: float = 1.0
 
     @property
     def degenerate(self) -> bool:
@@ -175,6 +187,7 @@ class Metrics:
         return not (
             self.orientation_rad.passed
             and self.area_ratio_min >= MIN_AREA_RATIO
+            and self.edge_ratio_min >= MIN_EDGE_RATIO
             and self.folded_solids == 0
         )
 
@@ -224,6 +237,8 @@ class Metrics:
             "orientation_tolerance_rad": self.orientation_rad.tolerance,
             "area_ratio_min": self.area_ratio_min,
             "area_ratio_tolerance": MIN_AREA_RATIO,
+            "edge_ratio_min": self.edge_ratio_min,
+            "edge_ratio_tolerance": MIN_EDGE_RATIO,
             "folded_solids": self.folded_solids,
             "pass": not self.degenerate,
         }
@@ -244,6 +259,7 @@ class VertexMetrics:
     planarity_mm: MetricValue
     orientation_rad: MetricValue
     area_ratio_min: float
+    edge_ratio_min: float = 1.0
 
     def failing(self) -> list[str]:
         bad = [
@@ -251,7 +267,11 @@ class VertexMetrics:
             for name in ("surface_deviation_m", "planarity_mm")
             if not getattr(self, name).passed
         ]
-        if not self.orientation_rad.passed or self.area_ratio_min < MIN_AREA_RATIO:
+        if (
+            not self.orientation_rad.passed
+            or self.area_ratio_min < MIN_AREA_RATIO
+            or self.edge_ratio_min < MIN_EDGE_RATIO
+        ):
             bad.append("degenerate faces")
         return bad
 
@@ -261,6 +281,7 @@ class VertexMetrics:
             "planarity_mm": self.planarity_mm.value,
             "orientation_max_rad": self.orientation_rad.value,
             "area_ratio_min": self.area_ratio_min,
+            "edge_ratio_min": self.edge_ratio_min,
         }
 
     def most_missed(self) -> str | None:
@@ -297,6 +318,7 @@ def measure_vertices(
         planarity_mm=MetricValue(float(planarity.max() * 1e3), tolerances.planar_mm, "mm"),
         orientation_rad=MetricValue(float(orient.max()), MAX_ORIENTATION_RAD, "rad"),
         area_ratio_min=float(area_ratio.min()),
+        edge_ratio_min=float(edge_ratios(P).min()),
     )
 
 
@@ -353,6 +375,7 @@ def measure(
         planarity_mm=vm.planarity_mm,
         orientation_rad=vm.orientation_rad,
         area_ratio_min=vm.area_ratio_min,
+        edge_ratio_min=vm.edge_ratio_min,
         per_element_congruence_mm=cong * 1e3,
         per_cluster_volume_spread=spread,
         folded_solids=int(np.count_nonzero(folded_solids(V))),

@@ -50,6 +50,22 @@ PARAMETERS: dict[str, tuple] = {
         "when planar faces tilt over 0.35 rad from the design surface, fair the form-found "
         "shell and planarize again (false: keep the shell as form-found)",
     ),
+    "tol_form_kept": (
+        0.25,
+        0.0,
+        10.0,
+        "",
+        "form kept by the planar shell: its largest vertex move from the form-found shell, "
+        "and the rise it loses, each at most this fraction of the form-found rise",
+    ),
+    "allow_below_ground": (
+        False,
+        None,
+        None,
+        "",
+        "let planarization put vertices below the ground the supports stand on (false: such "
+        "a shell is refused)",
+    ),
     "thickness_m": (0.10, 1e-3, 2.0, "m", "element thickness tau"),
     "bevel_mode": ("mold", None, None, "", "mold (one bevel per cluster edge slot), prism, exact"),
     "tol_congruence_mm": (1.0, 1e-3, 1000.0, "mm", "congruence of every solid vertex to its mold"),
@@ -116,6 +132,8 @@ class RunParameters:
     """Everything ``fabshell run`` takes besides the input shell (see :data:`PARAMETERS`)."""
 
     fairing: bool = True
+    tol_form_kept: float = 0.25
+    allow_below_ground: bool = False
     thickness_m: float = 0.10
     bevel_mode: BevelMode = BevelMode.MOLD
     tol_congruence_mm: float = 1.0

@@ -13,6 +13,7 @@ import numpy as np
 
 from .errors import InputError
 from .fairing import FairingResult, fair
+from .formcheck import FormKept
 from .formfind import FormFindOptions, FormFindResult, form_find, form_find_levels
 from .geometry import diagonal_distance
 from .inputs import ShellInput
@@ -75,7 +76,17 @@ class FormFindStage:
 def run_formfind(
     shell: ShellInput, options: FormFindOptions | None = None, progress=None
 ) -> FormFindStage:
-    """Form-find and planarize ``shell`` (SPEC sections 3-4)."""
+    """Form-find and planarize ``shell`` (SPEC sections 3-4).
+
+    Refuses (:class:`InputError`) before any work when planar quads cannot
+    stand on the shell's supports without lying flat
+    (:func:`~fabshell.formcheck.forced_to_ground`).
+    """
+    from .formcheck import forced_to_ground
+
+    forced = forced_to_ground(shell.mesh)
+    if forced.any:
+        raise InputError(forced.message(shell.mesh))
     if options is None:
         options = FormFindOptions(rise_m=shell.rise_m)
     t = time.perf_counter()
@@ -97,7 +108,11 @@ class RunResult:
     mesh made exactly symmetric; ``optimized``
     the final mesh; ``metrics`` measured on the final solids with distances
     taken on the OCCT surface; ``surface_fit_occ_m`` the fit's largest
-    deviation measured on the OCCT surface.
+    deviation measured on the OCCT surface; ``form_kept`` the planar
+    (symmetrized) shell the search starts from against the form-found one
+    (SPEC section 7; the run refuses one that fails), ``form_kept_final``
+    the optimized shell against it (its rise and lowest vertex count; its
+    vertices slide along the design surface, so its moves are reported only).
     """
 
     shell: ShellInput
@@ -114,6 +129,8 @@ class RunResult:
     surface_fit_occ_m: float
     timings_s: dict
     fairing: FairingResult | None = None
+    form_kept: FormKept | None = None
+    form_kept_final: FormKept | None = None
 
 
 def run_shell(
@@ -133,6 +150,8 @@ def run_shell(
     """
     from dataclasses import replace
 
+    from .errors import FormError
+    from .formcheck import form_kept
     from .metrics import measure
     from .occ import OCCDesign
     from .optimize import minimax_bevels, optimize
@@ -160,6 +179,16 @@ def run_shell(
     fairing = fair(relaxed, planar, enabled=params.fairing, progress=progress)
     planar = fairing.mesh
     timings["fairing"] = fairing.seconds
+    below_ok = params.allow_below_ground or shell.below_ground_allowed
+    kept_planar = form_kept(relaxed, planar, params.tol_form_kept, below_ok)
+    if not kept_planar.passed:
+        stage_name = "planarization and fairing" if fairing.applied else "planarization"
+        raise FormError(kept_planar.message(stage_name))
+    call(
+        progress,
+        f"form kept: rise {kept_planar.rise_kept:.0%}, largest vertex move "
+        f"{kept_planar.max_move_m:.3g} m",
+    )
     if start is not None and start.faired is not None and start.faired != fairing.applied:
         # its vertices lie on another shell than this run's
         if start.faired:
@@ -171,6 +200,7 @@ def run_shell(
     t = time.perf_counter()
     sym = detect_symmetry(planar)
     planar = symmetrize(planar, sym)
+    kept_planar = form_kept(relaxed, planar, params.tol_form_kept, below_ok)
     timings["symmetry"] = time.perf_counter() - t
     call(progress, f"symmetry: g = {sym.g}, {sym.n_orbits} orbits")
     t = time.perf_counter()
@@ -246,6 +276,7 @@ def run_shell(
         outline_only=search.mode.value == "exact",
     )
     timings["measure"] = time.perf_counter() - t
+    kept = form_kept(relaxed, optimized, params.tol_form_kept, below_ok)
     return RunResult(
         shell=shell,
         params=params,
@@ -261,4 +292,6 @@ def run_shell(
         surface_fit_occ_m=fit_occ,
         timings_s=timings,
         fairing=fairing,
+        form_kept=kept_planar,
+        form_kept_final=kept,
     )

@@ -14,6 +14,13 @@ import re
 import sys
 import time
 
+_last_line: list[str] = []  # the latest line of any Progress, for an error's context
+
+
+def last_stage() -> str | None:
+    """The latest progress line (without numbers' detail), or None: where a run was."""
+    return _last_line[0] if _last_line else None
+
 
 class Progress:
     def __init__(
@@ -44,6 +51,7 @@ class Progress:
         # iteration lines are many: the log keeps one per log_interval_s of each kind
         # (a kind is the text before the first digit); a new kind is always logged
         kind = re.split(r"\d", message, maxsplit=1)[0]
+        _last_line[:] = [message]
         if kind != self._last_kind or now - self._last_log >= self.log_interval_s:
             self.log.append(f"{self._stamp()} {message}")
             self._last_log = now
@@ -61,6 +69,7 @@ class Progress:
 
     def done(self, message: str) -> None:
         """End a stage with a line that stays."""
+        _last_line[:] = [message]
         self.log.append(f"{self._stamp()} {message}")
         if not self.enabled:
             return

@@ -294,9 +294,35 @@ def summary_markdown(man: dict, images: list[str]) -> str:
     if nd:
         lines.append(
             f"| faces keep orientation and area (normal within {nd['orientation_tolerance_rad']} rad; "
-            f"area >= {nd['area_ratio_tolerance']:.0%}), no folded solid | "
+            f"area >= {nd['area_ratio_tolerance']:.0%}; shortest edge >= "
+            f"{nd.get('edge_ratio_tolerance', 0):.0%} of the longest), no folded solid | "
             f"{nd['orientation_max_rad']:.3f} rad, {nd['area_ratio_min']:.0%}, "
+            f"{nd.get('edge_ratio_min', 1):.0%}, "
             f"{nd.get('folded_solids', 0)} folded | - | {'yes' if nd['pass'] else '**NO**'} |"
+        )
+    fk = m.get("form_kept")
+    if fk:
+        fin = fk.get("final") or {}
+        low = min(fk["min_z_m"], fin.get("min_z_m", fk["min_z_m"]))
+        ground = "below the ground, allowed" if fk["allow_below_ground"] else "above the ground"
+        lines.append(
+            f"| form kept: largest vertex move of the planar shell from the form-found one, "
+            f"fraction of the rise ({fk['max_move_m']:.3g} m of {fk['rise_found_m']:.3g} m; mean "
+            f"{fk['mean_move_m']:.3g} m); rise kept {fk['rise_kept']:.0%} (final shell "
+            f"{fin.get('rise_kept', fk['rise_kept']):.0%}); lowest vertex {low:.3g} m ({ground}) | "
+            f"{fk['value']:.3g} | {fk['tolerance']:g} | {'yes' if fk['pass'] else '**NO**'} |"
+        )
+    released = (man.get("source") or {}).get("released_supports")
+    repairs = ((man.get("source") or {}).get("repairs") or {}).get("lines")
+    if released or repairs:
+        lines.append("")
+    if repairs:
+        lines.append(f"**The mesh was repaired on reading**: {'; '.join(repairs)}.")
+    if released:
+        lines.append(
+            f"**Corners released** (`release_corners = {man['source']['release_corners_edges']}`): "
+            f"the supports at vertices {', '.join(str(i) for i in released)} of the plan became "
+            "free edges, so that no corner face is forced flat onto the ground."
         )
     fairing = man.get("fairing") or {}
     if fairing.get("applied"):

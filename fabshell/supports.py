@@ -63,21 +63,29 @@ def corner_mask(mesh: QuadMesh, angle_deg: float = 30.0) -> np.ndarray:
     return m
 
 
-def support_mask(mesh: QuadMesh, rules: list[str] | tuple[str, ...] | str) -> np.ndarray:
-    """``(n,) bool``: the union of the vertices selected by each rule."""
+def support_mask(
+    mesh: QuadMesh,
+    rules: list[str] | tuple[str, ...] | str,
+    vertex_map: np.ndarray | None = None,
+) -> np.ndarray:
+    """``(n,) bool``: the union of the vertices selected by each rule.
+
+    ``vertex_map``: for a mesh repaired after reading (:mod:`fabshell.hygiene`),
+    the mesh id of each vertex of the file; ids in rules are file ids.
+    """
     if isinstance(rules, str):
         rules = [rules]
     if not rules:
         raise InputError(f"no support rule given; use one of: {', '.join(RULES)}")
     out = np.zeros(mesh.n_vertices, bool)
     for rule in rules:
-        out |= _one_rule(mesh, rule.strip())
+        out |= _one_rule(mesh, rule.strip(), vertex_map)
     if not out.any():
         raise InputError(f"support rule {' + '.join(rules)!r} selects no vertex of the mesh")
     return out
 
 
-def _one_rule(mesh: QuadMesh, rule: str) -> np.ndarray:
+def _one_rule(mesh: QuadMesh, rule: str, vertex_map: np.ndarray | None = None) -> np.ndarray:
     n = mesh.n_vertices
     v = mesh.vertices
     size = max(mesh.span(), 1e-300)
@@ -108,21 +116,28 @@ def _one_rule(mesh: QuadMesh, rule: str) -> np.ndarray:
             ids = np.array([int(t) for t in rule[4:].split(",") if t.strip()], np.int64)
         except ValueError as exc:
             raise InputError(f"support rule {rule!r}: ids must be integers") from exc
-        return _mask_from_ids(ids, n, rule)
+        return _mask_from_ids(ids, n, rule, vertex_map)
     if rule.lower().endswith(".json"):
         path = Path(rule)
         if not path.is_file():
             raise InputError(f"support file {rule} does not exist")
-        return _mask_from_ids(read_vertex_ids(path, "support"), n, rule)
+        return _mask_from_ids(read_vertex_ids(path, "support"), n, rule, vertex_map)
     raise InputError(f"unknown support rule {rule!r}; use one of: {', '.join(RULES)}")
 
 
-def _mask_from_ids(ids: np.ndarray, n: int, source: str) -> np.ndarray:
+def _mask_from_ids(
+    ids: np.ndarray, n: int, source: str, vertex_map: np.ndarray | None = None
+) -> np.ndarray:
+    n_mesh = n
+    if vertex_map is not None:
+        n = len(vertex_map)
     bad = ids[(ids < 0) | (ids >= n)]
     if bad.size:
         raise InputError(
             f"{source}: vertex ids {format_ids(bad)} do not exist (the mesh has {n} vertices, ids 0..{n - 1})"
         )
-    m = np.zeros(n, bool)
-    m[ids] = True
+    if vertex_map is not None:
+        ids = vertex_map[ids]
+    m = np.zeros(n_mesh, bool)
+    m[ids[ids >= 0]] = True
     return m

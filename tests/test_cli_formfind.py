@@ -76,7 +76,7 @@ def test_formfind_user_plan_with_supports(tmp_path, capsys):
         (
             lambda d: (d / "t.obj").write_text("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\n"),
             ["--supports", "boundary"],
-            "needs --rise",
+            "nothing to form-find",
         ),
         (
             lambda d: (d / "t.obj").write_text("v 0 0 0\nv 1 0 nan\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\n"),
