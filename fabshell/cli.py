@@ -227,7 +227,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="benchmarks; results go to docs/benchmarks.md")
     p.add_argument(
-        "what", choices=["formfind", "run", "export", "optimizer"], help="which benchmark"
+        "what",
+        choices=["formfind", "run", "export", "optimizer", "plans"],
+        help="which benchmark (plans: the user-plan corpus through the CLI and inspect)",
     )
     p.add_argument(
         "--resume", action="store_true", help="run: keep rows of bench/out/run.json, add missing"
@@ -563,6 +565,10 @@ def cmd_bench(args) -> int:
         return bench_export(args.cases, args.md, quiet=args.quiet)
     if args.what == "optimizer":
         return bench_optimizer(args.cases, args.md, quiet=args.quiet)
+    if args.what == "plans":
+        from .bench_plans import bench_plans
+
+        return bench_plans(args.md, quiet=args.quiet, max_seconds=args.max_seconds or 20.0)
     return bench_formfind(args.cases, args.md, quiet=args.quiet)
 
 

@@ -454,7 +454,7 @@ def _surface_deviation(folder: Path, man: dict) -> float:
     to the surface and boundary curves of ``surface.step``."""
     from OCP.BRep import BRep_Tool
     from OCP.BRepAdaptor import BRepAdaptor_Curve
-    from OCP.Extrema import Extrema_GenLocateExtPS, Extrema_LocateExtPC
+    from OCP.Extrema import Extrema_ExtPC, Extrema_GenLocateExtPS
     from OCP.GeomAdaptor import GeomAdaptor_Surface
     from OCP.gp import gp_Pnt
     from OCP.IFSelect import IFSelect_RetDone
@@ -516,12 +516,17 @@ def _surface_deviation(folder: Path, man: dict) -> float:
         q = gp_Pnt(*map(float, x[i] / MM))
         best = np.inf
         for ca in curves:
-            # start the local search from the closest of a few samples
-            ts = np.linspace(ca.FirstParameter(), ca.LastParameter(), 24)
-            d = [q.Distance(ca.Value(float(t))) for t in ts]
-            t0 = ts[int(np.argmin(d))]
-            lx = Extrema_LocateExtPC(q, ca, float(t0), 1e-12)
-            dd = np.sqrt(lx.SquareDistance()) if lx.IsDone() else min(d)
+            # a global search: a local one started from a few samples can settle on
+            # the far side of a closed boundary loop
+            gx = Extrema_ExtPC(q, ca, 1e-12)
+            ends = [
+                q.Distance(ca.Value(ca.FirstParameter())),
+                q.Distance(ca.Value(ca.LastParameter())),
+            ]
+            dd = min(ends)
+            if gx.IsDone():
+                for j in range(1, gx.NbExt() + 1):
+                    dd = min(dd, float(np.sqrt(gx.SquareDistance(j))))
             best = min(best, dd)
         worst = max(worst, best * MM)
     return float(worst)
