@@ -199,7 +199,11 @@ class FormKept:
             "collapsed_faces": [int(f) for f in self.collapsed_faces],
         }
 
-    def message(self, stage: str = "planarization") -> str:
+    def message(
+        self,
+        stage: str = "planarization",
+        release_hint: str = "release the corners (--release-corners)",
+    ) -> str:
         """Why the shell fails (empty when it passes)."""
         why = []
         if self.rise_found_m <= 0:
@@ -230,9 +234,8 @@ class FormKept:
             return ""
         return (
             f"{stage} has lost the form-found shell: " + "; ".join(why) + ". Planar quads on "
-            "these supports cannot follow this form: release the corners (--release-corners), "
-            "support fewer sides, subdivide further (--level), or allow it "
-            "(--tol-form-kept, --allow-below-ground)"
+            f"these supports cannot follow this form: {release_hint}, support fewer sides, "
+            "try another --level, or accept it (--tol-form-kept, --allow-below-ground)"
         )
 
 
@@ -269,6 +272,14 @@ def form_kept(
         collapsed_faces=collapsed,
         allow_below_ground=bool(allow_below_ground),
     )
+
+
+def folded_in_plan(found: QuadMesh, shell: QuadMesh) -> np.ndarray:
+    """Faces of ``shell`` turned over in plan (signed plan area <= 0) that were not
+    turned over in ``found``: the planar shell has stopped being a height field."""
+    from .mesh import signed_plan_areas
+
+    return np.flatnonzero((signed_plan_areas(shell) <= 0) & (signed_plan_areas(found) > 0))
 
 
 def _areas(mesh: QuadMesh) -> np.ndarray:

@@ -150,8 +150,8 @@ def run_shell(
     """
     from dataclasses import replace
 
-    from .errors import FormError
-    from .formcheck import form_kept
+    from .errors import FormError, format_ids
+    from .formcheck import folded_in_plan, form_kept
     from .metrics import measure
     from .occ import OCCDesign
     from .optimize import minimax_bevels, optimize
@@ -176,6 +176,18 @@ def run_shell(
         timings["formfind"] = stage.relaxed.seconds
         timings["planarize"] = stage.planar.seconds
     relaxed = shell.mesh if formfound else stage.relaxed.mesh
+    if shell.source.get("released_supports"):
+        release_hint = "release more of each corner (--release-corners with more edges)"
+    else:
+        release_hint = "release the corners (--release-corners)"
+    folded = folded_in_plan(relaxed, planar)
+    if folded.size:
+        raise FormError(
+            f"planarization turned faces {format_ids(folded)} over in plan (seen from above they "
+            "face the other way), so the planar shell is no longer a height field over its plan. "
+            f"Planar quads cannot follow this form on these supports: {release_hint}, support "
+            "fewer sides, or try another --level"
+        )
     fairing = fair(relaxed, planar, enabled=params.fairing, progress=progress)
     planar = fairing.mesh
     timings["fairing"] = fairing.seconds
@@ -183,7 +195,7 @@ def run_shell(
     kept_planar = form_kept(relaxed, planar, params.tol_form_kept, below_ok)
     if not kept_planar.passed:
         stage_name = "planarization and fairing" if fairing.applied else "planarization"
-        raise FormError(kept_planar.message(stage_name))
+        raise FormError(kept_planar.message(stage_name, release_hint))
     call(
         progress,
         f"form kept: rise {kept_planar.rise_kept:.0%}, largest vertex move "
