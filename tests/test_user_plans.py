@@ -154,7 +154,8 @@ def test_every_user_plan_gives_a_verified_package_or_a_named_refusal(tmp_path, r
         assert line.startswith("fabshell: error:")
         assert "faces" in line or "support" in line, line
         assert not any(tmp_path.glob("pkg-*/manifest.json"))
-    if row.supports == ("boundary",) and row.release is None and row.plan != "circle":
+    grids = ("square-5x5", "rectangle-8x4", "l-6x6", "square-6x6-opening")
+    if row.supports == ("boundary",) and row.release is None and row.plan in grids:
         # a fully supported plan with corners: answered before form finding, with the alternative
         assert rec["exit"] == 2 and "three supported corners" in err and "--release-corners" in err
     if row.variant:
