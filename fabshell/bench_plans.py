@@ -30,6 +30,8 @@ class PlanRun:
     level: int = 0
     release: str | None = None
     variant: str = ""  # "unwelded" or "misoriented": the OBJ as other programs export it
+    #: what the tests hold the row to: True a verified package, False a refusal
+    package: bool | None = None
 
     @property
     def label(self) -> str:
@@ -43,33 +45,37 @@ class PlanRun:
 
 B = ("boundary",)
 MATRIX: tuple[PlanRun, ...] = (
-    PlanRun("square-5x5", B, 0),
+    PlanRun("square-5x5", B, 0, package=False),
     PlanRun("square-5x5", B, 0, "auto"),
     PlanRun("square-5x5", B, 1, "auto"),
     PlanRun("square-5x5", B, 2, "auto"),
-    PlanRun("square-5x5", ("sides:xmin,xmax",), 1),
-    PlanRun("rectangle-8x4", B, 0),
+    PlanRun("square-5x5", ("sides:xmin,xmax",), 1, package=True),
+    PlanRun("rectangle-8x4", B, 0, package=False),
     PlanRun("rectangle-8x4", B, 0, "auto"),
     PlanRun("rectangle-8x4", B, 1, "auto"),
-    PlanRun("rectangle-8x4", ("sides:xmin,xmax",), 1),
-    PlanRun("l-6x6", B, 0),
+    PlanRun("rectangle-8x4", ("sides:xmin,xmax",), 1, package=True),
+    PlanRun("l-6x6", B, 0, package=False),
     PlanRun("l-6x6", B, 1, "auto"),
     PlanRun("l-6x6", B, 2, "auto"),
-    PlanRun("t-7x6", B, 1, "auto"),
-    PlanRun("square-6x6-opening", B, 0),
+    PlanRun("t-7x6", B, 1, "auto", package=True),
+    PlanRun("square-6x6-opening", B, 0, package=False),
     PlanRun("square-6x6-opening", B, 1, "auto"),
     PlanRun("square-6x6-opening", B, 2, "auto"),
-    PlanRun("circle", B, 0),
-    PlanRun("circle", B, 1),
-    PlanRun("circle", B, 2),
-    PlanRun("ellipse", B, 1),
-    PlanRun("skew-6x4", ("sides:ymin,ymax",), 1),
+    PlanRun("ringed-square", B, 0, package=True),
+    PlanRun("ringed-square", B, 1, package=True),
+    PlanRun("ringed-square", B, 2),
+    PlanRun("circle", B, 0, package=True),
+    PlanRun("circle", B, 1, package=True),
+    PlanRun("circle", B, 2, package=True),
+    PlanRun("circle", B, 3),  # 3,072 faces: in the benchmark, not in the tests
+    PlanRun("ellipse", B, 1, package=True),
+    PlanRun("skew-6x4", ("sides:ymin,ymax",), 1, package=True),
     PlanRun("graded-7x5", B, 1, "auto"),
-    PlanRun("quarter-ring-8x3", ("boundary-except-corners",), 1),
-    PlanRun("quarter-ring-8x3", B, 1, "auto"),
-    PlanRun("square-5x5", ("corners",), 1),
-    PlanRun("square-5x5", B, 1, "auto", "unwelded"),
-    PlanRun("square-5x5", B, 1, "auto", "misoriented"),
+    PlanRun("quarter-ring-8x3", ("boundary-except-corners",), 1, package=False),
+    PlanRun("quarter-ring-8x3", B, 1, "auto", package=True),
+    PlanRun("square-5x5", ("corners",), 1, package=True),
+    PlanRun("ringed-square", B, 1, None, "unwelded", package=True),
+    PlanRun("circle", B, 1, None, "misoriented", package=True),
 )
 
 

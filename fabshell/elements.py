@@ -81,6 +81,17 @@ def build_elements(face_points: np.ndarray, thickness_m: float, bevels: np.ndarr
         ],
         axis=2,
     )
+    # a zero-length edge or two sides in line: no single corner point
+    det = np.linalg.det(A)
+    bad = np.flatnonzero(~np.all(np.abs(det) > 1e-12, axis=1))
+    if bad.size:
+        from .errors import DegenerateElementsError, format_ids
+
+        raise DegenerateElementsError(
+            f"the element solids of faces {format_ids(bad)} cannot be built: at a corner two "
+            "sides are in line or an edge has (nearly) zero length",
+            bad,
+        )
     top = np.linalg.solve(A, rhs[..., None])[..., 0]
     return Elements(bottom, top, normal, np.asarray(bevels, float), float(thickness_m))
 

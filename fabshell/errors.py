@@ -6,6 +6,8 @@ shows the traceback.  Library callers catch :class:`FabshellError`.
 
 from __future__ import annotations
 
+from numpy.linalg import LinAlgError
+
 
 class FabshellError(Exception):
     """Root of every error fabshell raises on purpose."""
@@ -28,6 +30,17 @@ class FormError(FabshellError):
     below the ground); no package is written.  Exit code of infeasibility."""
 
     exit_code = 3
+
+
+class DegenerateElementsError(FormError, LinAlgError):
+    """Element solids cannot be built: at some corner the top plane and the two side
+    planes do not meet in one point (a zero-length edge, or two sides in line).
+    ``faces`` lists them.  Also a :class:`numpy.linalg.LinAlgError`, so that code
+    trying geometries treats it as any singular system."""
+
+    def __init__(self, message: str, faces=()):
+        super().__init__(message)
+        self.faces = tuple(int(f) for f in faces)
 
 
 class BRepError(FabshellError):

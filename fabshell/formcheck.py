@@ -87,8 +87,10 @@ class ForcedGround:
             f"vertices, {frac:.0%} of those that should rise, would lie flat). "
             "Release the corners (--release-corners: the corner supports and their neighbours "
             "along the boundary become free edges), support only some sides "
-            "(--supports sides:xmin,xmax), or change the mesh at the corners so no face has "
-            "three supported vertices"
+            "(--supports sides:xmin,xmax), or mesh the plan so that no face has three supported "
+            "vertices: a centre patch ringed by four patches whose corners meet the plan's "
+            "corners along the diagonals (fabshell.plans.ringed_square) stands on its whole "
+            "boundary"
         )
 
 

@@ -152,7 +152,7 @@ def run_shell(
 
     from .errors import FormError, format_ids
     from .formcheck import folded_in_plan, form_kept
-    from .metrics import measure
+    from .metrics import MIN_EDGE_RATIO, edge_ratios, measure
     from .occ import OCCDesign
     from .optimize import minimax_bevels, optimize
     from .params import RunParameters
@@ -185,6 +185,14 @@ def run_shell(
         raise FormError(
             f"planarization turned faces {format_ids(folded)} over in plan (seen from above they "
             "face the other way), so the planar shell is no longer a height field over its plan. "
+            f"Planar quads cannot follow this form on these supports: {release_hint}, support "
+            "fewer sides, or try another --level"
+        )
+    short = np.flatnonzero(edge_ratios(planar.face_points()) < MIN_EDGE_RATIO)
+    if short.size:
+        raise FormError(
+            f"planarization left faces {format_ids(short)} with nearly coincident vertices (an "
+            f"edge under {MIN_EDGE_RATIO:.0%} of the face's longest: a triangle, not a quad). "
             f"Planar quads cannot follow this form on these supports: {release_hint}, support "
             "fewer sides, or try another --level"
         )

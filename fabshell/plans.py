@@ -70,6 +70,31 @@ def circle(radius_m: float = 6.0, m: int = 4) -> Plan:
     return disk_with_centre_patch(radius_m, m)
 
 
+def ringed_square(half_m: float = 5.0, m: int = 4, inner_fraction: float = 0.45) -> Plan:
+    """A square meshed as a disk is: an ``m x m`` centre patch ringed by four
+    trapezoids whose corners join the square's corners along the diagonals.
+
+    No face has three vertices on the boundary (each outer corner is a vertex
+    of valence 3 where two ring faces meet), so planar quads can stand on a
+    fully supported boundary, which a plain grid cannot.
+    """
+    a = inner_fraction * half_m
+    centre = grid_patch(np.array([[-a, -a], [a, -a], [a, a], [-a, a]]), m, m)
+    patches = [centre]
+    s = np.linspace(-1, 1, m + 1)
+    t = np.linspace(0, 1, m // 2 + 1)
+    for q in range(4):
+        rot = np.deg2rad(90 * q)
+        R = np.array([[np.cos(rot), -np.sin(rot)], [np.sin(rot), np.cos(rot)]])
+        inner = np.column_stack([np.full(m + 1, a), a * s])
+        outer = np.column_stack([np.full(m + 1, half_m), half_m * s])
+        P = inner[:, None, :] * (1 - t)[None, :, None] + outer[:, None, :] * t[None, :, None]
+        idx = np.arange((m + 1) * (m // 2 + 1)).reshape(m + 1, m // 2 + 1)
+        f = np.stack([idx[:-1, :-1], idx[:-1, 1:], idx[1:, 1:], idx[1:, :-1]], -1).reshape(-1, 4)
+        patches.append((P.reshape(-1, 2) @ R.T, f))
+    return assemble_patches(patches)
+
+
 def ellipse(a_m: float = 8.0, b_m: float = 5.0, m: int = 4) -> Plan:
     """The disk of :func:`circle` stretched to semi-axes ``a_m`` (x) and ``b_m`` (y)."""
     P, F = disk_with_centre_patch(1.0, m)
@@ -113,6 +138,7 @@ PLANS: dict[str, Callable[[], Plan]] = {
     "t-7x6": t_shape,
     "square-6x6-opening": square_with_opening,
     "circle": circle,
+    "ringed-square": ringed_square,
     "ellipse": ellipse,
     "skew-6x4": skew_grid,
     "graded-7x5": graded_grid,

@@ -182,3 +182,35 @@ def test_folded_solids_agree_with_occt_on_random_elements():
             invalid[i] = True
     assert 5 <= invalid.sum() < n // 2  # the sample holds both kinds
     np.testing.assert_array_equal(folded, invalid)
+
+
+def test_elements_numpy_accepts_are_valid_for_occt_near_coincident_vertices():
+    """Panels with one vertex pulled towards its neighbour (down to 1e-9 of the edge):
+    every one the NumPy checks accept (edge ratio, not folded) is a valid OCCT solid,
+    and the ones with no corner point at all raise DegenerateElementsError, never a
+    bare LinAlgError."""
+    from fabshell.errors import DegenerateElementsError
+    from fabshell.export import make_solid
+    from fabshell.metrics import MIN_EDGE_RATIO, edge_ratios, folded_solids
+
+    rng = np.random.default_rng(11)
+    square = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
+    accepted = rejected = raised = 0
+    for gap in [1e-9, 1e-6, 1e-3, 0.02, 0.04, 0.06, 0.1, 0.3]:
+        for _ in range(6):
+            P = square + np.concatenate([rng.normal(scale=0.08, size=(4, 2)), np.zeros((4, 1))], 1)
+            P[3] = P[2] + gap * (P[3] - P[2]) / np.linalg.norm(P[3] - P[2])
+            bev = rng.uniform(-0.3, 0.3, size=(1, 4))
+            try:
+                V = build_elements(P[None], 0.1, bev).vertices
+            except DegenerateElementsError as exc:
+                assert exc.faces == (0,)
+                raised += 1
+                continue
+            ok = edge_ratios(P[None])[0] >= MIN_EDGE_RATIO and not folded_solids(V)[0]
+            if not ok:
+                rejected += 1
+                continue
+            accepted += 1
+            make_solid(V[0], "E0001")  # raises BRepError if OCCT finds it invalid
+    assert accepted and rejected  # both kinds in the sample

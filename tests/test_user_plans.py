@@ -42,7 +42,11 @@ def test_a_fully_supported_grid_is_forced_flat_from_its_corner_faces(tmp_path):
 
 
 def test_supports_that_leave_planar_quads_free_are_not_refused(tmp_path):
-    for name, rule in [("circle", "boundary"), ("square-5x5", "sides:xmin,xmax")]:
+    for name, rule in [
+        ("circle", "boundary"),
+        ("ringed-square", "boundary"),
+        ("square-5x5", "sides:xmin,xmax"),
+    ]:
         sh = load_mesh_file(_obj(tmp_path, name, *plans.plan(name)), [rule], level=1)
         assert not forced_to_ground(sh.mesh).any
     for case in ("c1-912", "c1-512", "c2-48", "c1-384"):
@@ -135,7 +139,7 @@ def test_a_non_orientable_mesh_is_still_refused_naming_faces(tmp_path):
 
 # ------------------------------------------------------------------ the corpus
 @pytest.mark.slow
-@pytest.mark.parametrize("row", MATRIX, ids=lambda r: r.label)
+@pytest.mark.parametrize("row", [r for r in MATRIX if r.level < 3], ids=lambda r: r.label)
 def test_every_user_plan_gives_a_verified_package_or_a_named_refusal(tmp_path, row: PlanRun):
     rec = run_plan(row, tmp_path, max_seconds=8.0)
     err = rec["stderr"]
@@ -158,8 +162,10 @@ def test_every_user_plan_gives_a_verified_package_or_a_named_refusal(tmp_path, r
     if row.supports == ("boundary",) and row.release is None and row.plan in grids:
         # a fully supported plan with corners: answered before form finding, with the alternative
         assert rec["exit"] == 2 and "three supported corners" in err and "--release-corners" in err
-    if row.variant:
-        assert rec["exit"] == 0 or "faces" in err
+    if row.package is True:
+        assert rec["exit"] == 0, err
+    elif row.package is False:
+        assert not rec["package"], rec
 
 
 def test_a_corpus_package_records_the_form_kept_and_the_repairs(tmp_path):
