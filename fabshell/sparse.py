@@ -48,6 +48,29 @@ def cholmod_module():
     return _CHOLMOD
 
 
+_HELPER: tuple[int, object] | None = None  # (pid, its one-thread executor)
+
+
+def off_main_thread(fn, *args, **kwargs):
+    """``fn(*args, **kwargs)`` on a helper thread of this process, waited for.
+
+    CHOLMOD's supernodal factorisation runs OpenMP parallel regions of a
+    fixed number of threads (not ``OMP_NUM_THREADS``), and GNU libgomp keeps
+    their thread pool with the thread that ran them, with no fork handlers:
+    a worker the search forks from a thread that has run one waits forever
+    for that pool at its own first region (seen: the second plan run in one
+    Python process hung in ``cholmod_super_numeric`` in a worker).  Run on a
+    helper thread, the pool stays with the helper; the forking thread has
+    none, and a forked worker starts a pool of its own.  One helper per
+    process (a worker makes its own: threads do not survive a fork)."""
+    global _HELPER
+    if _HELPER is None or _HELPER[0] != os.getpid():
+        from concurrent.futures import ThreadPoolExecutor
+
+        _HELPER = (os.getpid(), ThreadPoolExecutor(1, thread_name_prefix="fabshell-cholmod"))
+    return _HELPER[1].submit(fn, *args, **kwargs).result()
+
+
 def nested_dissection(
     points: np.ndarray, adjacency: sp.csr_matrix, leaf_size: int = 64
 ) -> np.ndarray:
@@ -217,9 +240,9 @@ class PatternLDL:
         lower = upper.T.tocsc()  # CHOLMOD reads the lower triangle
         try:
             if self._super is None:
-                self._super = cm.analyze(lower, mode="supernodal")
+                self._super = off_main_thread(cm.analyze, lower, mode="supernodal")
                 self.symbolic += 1
-            self._super.cholesky_inplace(lower)
+            off_main_thread(self._super.cholesky_inplace, lower)
         except cm.CholmodError as exc:
             self._super = None
             raise RuntimeError(f"CHOLMOD: {exc}") from exc

@@ -519,3 +519,46 @@ def test_guard_rows_match_finite_differences_and_act_only_beyond_the_targets(rng
     D = directions(rng, p.nz)
     ref = (p.jacobian(z) @ D.T).T
     assert np.abs(fd_directional(p.residuals, z, D) - ref).max() <= 1e-6 * np.abs(ref).max()
+
+
+def test_workers_forked_after_cholmod_factorise_with_cholmod():
+    """A process that has refactorised a heavy sequence with CHOLMOD (OpenMP
+    regions) and then forks, as the search forks its workers, leaves the
+    worker able to do the same: GNU libgomp's pool stays with the helper
+    thread (:func:`fabshell.sparse.off_main_thread`), not with the forking
+    thread (it hung in ``cholmod_super_numeric``: the second plan run in one
+    Python process)."""
+    import multiprocessing as mp
+
+    import scipy.sparse as sp
+
+    from fabshell.sparse import PatternLDL, cholmod_module
+
+    assert cholmod_module() is not None, "scikit-sparse (the dev extra) is not installed"
+    m = 20  # a 3-D grid Laplacian: supernodes large enough for OpenMP regions
+    eye = sp.identity(m)
+    d = sp.diags([-1.0, 2.0, -1.0], [-1, 0, 1], shape=(m, m))
+    lap = sp.kron(sp.kron(d, eye), eye) + sp.kron(sp.kron(eye, d), eye)
+    A = (lap + sp.kron(sp.kron(eye, eye), d) + 0.1 * sp.identity(m**3)).tocsc()
+    parent = PatternLDL()
+    parent.factor(A)
+    parent.factor(A)
+    assert parent.backend == "cholmod"
+    worker = mp.get_context("fork").Process(target=_factor_twice_with_cholmod, args=(A,))
+    worker.start()
+    worker.join(120)
+    hung = worker.is_alive()
+    if hung:
+        worker.kill()
+    assert not hung, "the forked worker hung in its CHOLMOD factorisation"
+    assert worker.exitcode == 0
+
+
+def _factor_twice_with_cholmod(A) -> None:
+    from fabshell.sparse import PatternLDL
+
+    ldl = PatternLDL()
+    ldl.factor(A)
+    ldl.factor(A)
+    b = np.ones(A.shape[0])
+    assert ldl.backend == "cholmod" and np.allclose(A @ ldl.solve(b), b)
