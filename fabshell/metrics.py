@@ -38,6 +38,16 @@ def edge_ratios(P: np.ndarray) -> np.ndarray:
     return e.min(axis=1) / np.maximum(e.max(axis=1), 1e-300)
 
 
+def vertex_gap_ratios(P: np.ndarray) -> np.ndarray:
+    """``(f,)``: the shortest distance between two of a face's four vertices (its
+    edges and its diagonals) over its longest edge, ``P`` ``(f, 4, 3)``.  Under
+    :data:`MIN_EDGE_RATIO` the quad is a triangle (two vertices nearly one) or
+    a sliver folded onto a diagonal."""
+    e = np.linalg.norm(P - np.roll(P, -1, axis=1), axis=2)
+    d = np.linalg.norm(P[:, :2] - P[:, 2:], axis=2)
+    return np.minimum(e.min(axis=1), d.min(axis=1)) / np.maximum(e.max(axis=1), 1e-300)
+
+
 # Faces of an element, outward, as vertex indices into its 8 vertices
 # (bottom 0-3, top 4-7; the bottom runs counter-clockwise about the outward
 # normal n, so the bottom face is reversed).

@@ -152,7 +152,7 @@ def run_shell(
 
     from .errors import FormError, format_ids
     from .formcheck import folded_in_plan, form_kept
-    from .metrics import MIN_EDGE_RATIO, edge_ratios, measure
+    from .metrics import MIN_EDGE_RATIO, measure, vertex_gap_ratios
     from .occ import OCCDesign
     from .optimize import minimax_bevels, optimize
     from .params import RunParameters
@@ -188,16 +188,22 @@ def run_shell(
             f"Planar quads cannot follow this form on these supports: {release_hint}, support "
             "fewer sides, or try another --level"
         )
-    short = np.flatnonzero(edge_ratios(planar.face_points()) < MIN_EDGE_RATIO)
-    if short.size:
-        raise FormError(
-            f"planarization left faces {format_ids(short)} with nearly coincident vertices (an "
-            f"edge under {MIN_EDGE_RATIO:.0%} of the face's longest: a triangle, not a quad). "
-            f"Planar quads cannot follow this form on these supports: {release_hint}, support "
-            "fewer sides, or try another --level"
-        )
+
+    def refuse_degenerate(shell: QuadMesh, stage_name: str) -> None:
+        short = np.flatnonzero(vertex_gap_ratios(shell.face_points()) < MIN_EDGE_RATIO)
+        if short.size:
+            raise FormError(
+                f"{stage_name} left faces {format_ids(short)} with nearly coincident vertices "
+                f"(an edge or diagonal under {MIN_EDGE_RATIO:.0%} of the face's longest edge: "
+                "a triangle, not a quad). Planar quads cannot follow this form on these "
+                f"supports: {release_hint}, support fewer sides, or try another --level"
+            )
+
+    refuse_degenerate(planar, "planarization")
     fairing = fair(relaxed, planar, enabled=params.fairing, progress=progress)
     planar = fairing.mesh
+    if fairing.applied:
+        refuse_degenerate(planar, "planarization and fairing")
     timings["fairing"] = fairing.seconds
     below_ok = params.allow_below_ground or shell.below_ground_allowed
     kept_planar = form_kept(relaxed, planar, params.tol_form_kept, below_ok)

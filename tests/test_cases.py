@@ -63,3 +63,35 @@ def test_c2_family_names_resolve():
         get_case("c2-100")
     with pytest.raises(InputError, match="known cases"):
         get_case("nope")
+
+
+@pytest.mark.parametrize("name", case_names())
+def test_every_case_keeps_its_form_through_planarization_and_fairing(name):
+    """Each built-in case passes the form checks the pipeline applies to a
+    user's plan (its faces at supported corners shrink to 31-50 % of their
+    form-found area: reported, not refused), no face is degenerate, and the
+    pipeline would not refuse it."""
+    from fabshell.fairing import fair
+    from fabshell.formcheck import SHRUNK_AREA_RATIO, folded_in_plan, form_kept
+    from fabshell.inputs import load_case
+    from fabshell.metrics import MIN_EDGE_RATIO, vertex_gap_ratios
+
+    shell = load_case(name)
+    stage = formfound(name)
+    relaxed, planar = stage.relaxed.mesh, stage.planar.mesh
+    assert folded_in_plan(relaxed, planar).size == 0
+    faired = fair(relaxed, planar, enabled=True).mesh
+    for mesh in (planar, faired):
+        assert vertex_gap_ratios(mesh.face_points()).min() >= MIN_EDGE_RATIO
+        kept = form_kept(relaxed, mesh, 0.25, shell.below_ground_allowed)
+        assert kept.passed, kept.message()
+        assert kept.min_area_ratio > 0.25
+        assert kept.shrunk_faces.size == np.count_nonzero(
+            _areas(mesh) < SHRUNK_AREA_RATIO * _areas(relaxed)
+        )
+
+
+def _areas(mesh) -> np.ndarray:
+    p = mesh.face_points()
+    d1, d2 = p[:, 2] - p[:, 0], p[:, 3] - p[:, 1]
+    return 0.5 * np.linalg.norm(np.cross(d1, d2), axis=1)

@@ -20,7 +20,7 @@ from fabshell.formcheck import folded_in_plan, forced_to_ground, form_kept, rele
 from fabshell.hygiene import repair, unify_winding
 from fabshell.inputs import load_case, load_mesh_file
 from fabshell.mesh import QuadMesh, VertexTag
-from fabshell.metrics import MIN_EDGE_RATIO, edge_ratios
+from fabshell.metrics import MIN_EDGE_RATIO, edge_ratios, vertex_gap_ratios
 from fabshell.objio import write_obj
 
 
@@ -81,20 +81,29 @@ def test_form_kept_measures_moves_rise_ground_and_collapse(tmp_path):
     low = form_kept(found, found.with_vertices(dip), 10.0)
     assert not low.passed and low.below_ground.tolist() == [7]
     assert form_kept(found, found.with_vertices(dip), 10.0, allow_below_ground=True).passed
-    # a face shrunk to under half its area has collapsed
+    # a face shrunk to under half its area is reported, not refused (the built-in
+    # cases' faces at supported corners shrink so and make valid elements)
     shrunk = found.vertices.copy()
     f = sh.mesh.faces[12]
     c = shrunk[f].mean(axis=0)
     shrunk[f] = c + 0.3 * (shrunk[f] - c)
     col = form_kept(found, found.with_vertices(shrunk), 10.0)
-    assert 12 in col.collapsed_faces.tolist() and not col.passed
+    assert 12 in col.shrunk_faces.tolist() and col.passed
+    assert col.min_area_ratio == pytest.approx(0.09, rel=0.2)
+    assert col.to_dict()["shrunk_faces"] == col.shrunk_faces.tolist()
     assert folded_in_plan(found, found).size == 0
 
 
 def test_nearly_coincident_vertices_make_a_face_degenerate():
     P = np.array([[[0, 0, 0], [1, 0, 0], [1, 1, 0], [0.99, 1, 0]]], float)
     assert edge_ratios(P)[0] < MIN_EDGE_RATIO
-    assert edge_ratios(np.array([[[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]]], float))[0] == 1.0
+    assert vertex_gap_ratios(P)[0] < MIN_EDGE_RATIO
+    square = np.array([[[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]]], float)
+    assert edge_ratios(square)[0] == 1.0 and vertex_gap_ratios(square)[0] == 1.0
+    # a dart whose fourth vertex lies on the first: every edge long, a diagonal zero
+    dart = np.array([[[0, 0, 0], [1, 0, 0], [0.01, 0.0, 0], [0, 1, 0]]], float)
+    assert edge_ratios(dart)[0] > MIN_EDGE_RATIO
+    assert vertex_gap_ratios(dart)[0] < MIN_EDGE_RATIO
 
 
 # ------------------------------------------------------------------ hygiene
