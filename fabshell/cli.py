@@ -121,6 +121,13 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
     )
     g.add_argument("--max-seconds", type=float, help="time budget of the k search, s (120)")
     g.add_argument(
+        "--max-attempts",
+        type=int,
+        metavar="N",
+        help="attempt budget of the k search: stop after N optimized merge attempts, the same "
+        "answer on any machine (0 = no limit; default 0; --max-seconds still applies)",
+    )
+    g.add_argument(
         "--workers",
         type=int,
         help="processes trying merges side by side (0 = one per core, at most 8; default 0)",

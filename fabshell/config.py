@@ -75,6 +75,7 @@ RUN_SECTIONS = {
         "seed",
         "allow_flip",
         "max_seconds",
+        "max_attempts",
         "workers",
         "search_paths",
         "guarded_merges",

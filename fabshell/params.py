@@ -99,6 +99,15 @@ PARAMETERS: dict[str, tuple] = {
     "w_facing": (1.0, 0.0, 1e6, "", "omega_f, weight of F_f"),
     "density_kg_m3": (2400.0, 1.0, 50000.0, "kg/m3", "material density for the bill of materials"),
     "max_seconds": (120.0, 1.0, 1e6, "s", "time budget of the k search"),
+    "max_attempts": (
+        0,
+        0,
+        10**9,
+        "",
+        "attempt budget of the k search: it stops after reading this many optimized merge "
+        "attempts, a budget that does not depend on the machine's speed (0: no limit; "
+        "max_seconds still applies)",
+    ),
     "workers": (
         0,
         0,
@@ -149,6 +158,7 @@ class RunParameters:
     w_facing: float = 1.0
     density_kg_m3: float = 2400.0
     max_seconds: float = 120.0
+    max_attempts: int = 0
     workers: int = 0
     search_paths: int = 1
     guarded_merges: bool = False

@@ -166,6 +166,29 @@ class SearchResult:
         return self.state.k
 
 
+@dataclass(frozen=True)
+class Stop:
+    """When a stage of the search stops: at a time of the monotonic clock
+    (``time.perf_counter()``) or once it has read ``attempts`` optimized
+    attempts (None: no such limit), whichever comes first.  The attempt count
+    does not depend on the machine's speed: a search cut only by it gives the
+    same answer anywhere (``max_attempts``)."""
+
+    clock_s: float
+    attempts: int | None = None
+
+    def reached(self, attempts_read: int) -> bool:
+        return self.attempts_reached(attempts_read) or time.perf_counter() > self.clock_s
+
+    def attempts_reached(self, attempts_read: int) -> bool:
+        return self.attempts is not None and attempts_read >= self.attempts
+
+    def earlier(self, other: Stop) -> Stop:
+        """Whichever of the two comes first, in each of its limits."""
+        limits = [a for a in (self.attempts, other.attempts) if a is not None]
+        return Stop(min(self.clock_s, other.clock_s), min(limits) if limits else None)
+
+
 def internal_tolerances(params: RunParameters) -> InternalTolerances:
     """The optimizer's targets, inside the reported tolerances (see optimize.InternalTolerances)."""
     t = params.tolerances
@@ -288,6 +311,10 @@ class MergeSearch:
         # single merges with the guarded least squares (attempt); per path
         self.guarded = bool(params.guarded_merges)
         self.t0 = time.perf_counter()
+        self.deadline = Stop(float("inf"))
+        # optimized attempts whose results this process has read (its own and its
+        # workers'): what ``max_attempts`` counts
+        self.attempts_read = 0
         e = mesh.edges
         mid = 0.5 * (mesh.vertices[e[:, 0]] + mesh.vertices[e[:, 1]])
         self._chord_points = len(mid)
@@ -606,6 +633,7 @@ class MergeSearch:
         vertices already fail (its solids are not built), else the
         :class:`Metrics` of its solids.
         """
+        self.attempts_read += 1
         t = time.perf_counter()
         lab, perm = self.merged_state(st, pairs)
         a = self.assignment(lab, perm)
@@ -855,9 +883,11 @@ class MergeSearch:
         orbits' search so far or the start; so it never ends above the start's k.
         """
         budget = self.params.max_seconds if max_seconds is None else max_seconds
+        max_attempts = int(self.params.max_attempts) or None
         # perf_counter is the system's monotonic clock: worker processes share it
         t_start = self.t0 = time.perf_counter()
-        self.deadline = t_start + budget
+        self.deadline = Stop(t_start + budget, max_attempts)
+        self.attempts_read = 0
         st = self.initial_state()
         t = time.perf_counter()
         a0 = self.assignment(st.orbit_label, st.orbit_perm)
@@ -890,7 +920,9 @@ class MergeSearch:
         if warm is None:
             st, rounds, out_of_time = self._merge(st, first_pass_only=first_only)
         else:
-            switch_at = t_start + 0.5 * budget
+            switch_at = Stop(
+                t_start + 0.5 * budget, None if max_attempts is None else max_attempts // 2
+            )
             st, rounds, out_of_time = self._merge(
                 st, switch=(switch_at, warm.k), first_pass_only=first_only
             )
@@ -969,8 +1001,13 @@ class MergeSearch:
                 f"{', '.join(metrics.failing())})"
             )
         elif out_of_time:
+            spent = (
+                f"attempt budget of {max_attempts} reached"
+                if self.deadline.attempts_reached(self.attempts_read)
+                else f"time budget of {budget:.0f} s reached"
+            )
             est = (
-                f"time budget of {budget:.0f} s reached at k = {st.k} (feasible): k_min <= {st.k}; "
+                f"{spent} at k = {st.k} (feasible): k_min <= {st.k}; "
                 f"{n_final} of the {n_cand} candidate merges to k = {st.k - 1} ({reach}) were "
                 f"tried from the final geometry{again}, all infeasible; the rest were not tried"
                 + (f" ({when}, none of its merges met every tolerance)" if when else "")
@@ -1003,6 +1040,7 @@ class MergeSearch:
             "reach": "all" if every_pair else self.reach,
             "candidates": n_cand,
             "tried_infeasible": n_final,
+            "attempts": self.attempts_read,
             "near_misses_retried_infeasible": n_heavy,
             "other_least_squares_infeasible": n_other,
             "complete_at_s": {
@@ -1075,7 +1113,7 @@ class MergeSearch:
         best = (0, st, rounds, out_of_time, bookkeeping())
         feasible = any(r.feasible for r in self.records)  # else nothing to improve on
         for path in range(2, n_paths + 1):
-            if out_of_time or not feasible or time.perf_counter() > self.deadline:
+            if out_of_time or not feasible or self.deadline.reached(self.attempts_read):
                 break
             t_begin = time.perf_counter()
             n_rec = len(self.records)
@@ -1103,7 +1141,7 @@ class MergeSearch:
         for a, v in state.items():
             setattr(self, a, v)
         paths[i]["best"] = True
-        if not oot_best and time.perf_counter() <= self.deadline and feasible:
+        if not oot_best and not self.deadline.reached(self.attempts_read) and feasible:
             # time left: the best path's final passes widen (4, 8, ... nearest, every
             # pair); a success there resumes its batches
             n_rec = len(self.records)
@@ -1168,11 +1206,10 @@ class MergeSearch:
         streak = 0  # failed attempts since the last success
         out_of_time = False
         while True:
-            now = time.perf_counter()
-            if now > self.deadline:
+            if self.deadline.reached(self.attempts_read):
                 out_of_time = True
                 break
-            if switch is not None and now > switch[0] and st.k > switch[1]:
+            if switch is not None and switch[0].reached(self.attempts_read) and st.k > switch[1]:
                 break
             if verifying:
                 # every set with its nearest sets, alone, on this geometry: the
@@ -1235,7 +1272,7 @@ class MergeSearch:
                         continue
                 stop = self.deadline
                 if switch is not None and st.k > switch[1]:  # not yet switch[0] (loop top)
-                    stop = min(stop, switch[0])
+                    stop = stop.earlier(switch[0])
                 new, _ = self._attempt_stream(
                     st,
                     todo,
@@ -1473,14 +1510,14 @@ class MergeSearch:
         st: SearchState,
         cands: list,
         note: str,
-        stop: float,
+        stop: Stop,
         resolve: bool = False,
         ahead: int | None = None,
         mu0: float | None = None,
         guarded: bool | None = None,
     ) -> tuple[SearchState | None, int]:
         """Try each candidate merge (with its mirror image) alone from ``st``, in order,
-        until one is feasible or the clock passes ``stop``; returns that state (or
+        until one is feasible or ``stop`` is reached; returns that state (or
         None) and how many failed before it.  ``resolve``: recompute each pair's
         correspondence for ``st`` first (as a round does); ``ahead``: attempts in
         flight (default three per worker); ``mu0``: the attempts' first damping
@@ -1503,7 +1540,7 @@ class MergeSearch:
         failed = 0
         if self.workers <= 1:
             for c in cands:
-                if time.perf_counter() > stop:
+                if stop.reached(self.attempts_read):
                     break
                 new = self._attempt_each(st, [group(c)], note, mu0, guarded)
                 if new is not None:
@@ -1520,7 +1557,7 @@ class MergeSearch:
         lsq = self.guarded if guarded is None else guarded
 
         def submit() -> None:
-            while len(pending) < ahead and time.perf_counter() <= stop:
+            while len(pending) < ahead and not stop.reached(self.attempts_read + len(pending)):
                 c = next(todo, None)
                 if c is None:
                     return
@@ -1530,8 +1567,11 @@ class MergeSearch:
         submit()
         winner = None
         while pending:
+            if stop.attempts_reached(self.attempts_read):
+                break  # the attempts after the budget are not read (the clock's are)
             grp, future = pending.popleft()
             new, recs = future.result()
+            self.attempts_read += 1
             self.records.extend(recs)
             self._outcome(st, grp, new, recs[-1], mu0, guarded)
             if new is not None:
@@ -1585,7 +1625,7 @@ class MergeSearch:
 
     def _try_groups_from(self, st: SearchState, groups: list, note: str):
         groups = self._resolve_groups(st, groups)
-        if not groups or time.perf_counter() > self.deadline:
+        if not groups or self.deadline.reached(self.attempts_read):
             return st, 0, 0
         flat = [g for grp in groups for g in grp]
         ahead = self._ahead_of(st, groups)
@@ -1594,6 +1634,7 @@ class MergeSearch:
             # tried in a worker while the batch it came from was optimized
             ahead_note, future = ahead
             new, recs, *more = future.result()
+            self.attempts_read += 1
             bad_flat = more[0] if more else None
             self.records.extend(
                 replace(rec, note=rec.note.replace(ahead_note, note + ", run ahead", 1))

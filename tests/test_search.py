@@ -36,6 +36,30 @@ def test_side_by_side_search_is_deterministic_and_feasible():
     assert sum("single merges side by side" in rec.note for rec in r1.records) >= 2
 
 
+def test_an_attempt_budget_stops_the_search_at_the_same_place_every_time():
+    """``max_attempts``: the search reads that many optimized attempts and stops
+    (with or without workers, whose attempts run ahead but are read in order),
+    whatever the clock; two runs give the same sets and vertices to the last bit,
+    the answer says which budget stopped it, and a budget larger than the search
+    needs changes nothing."""
+    full = _search(2).run()
+    n_full = full.extra["final_pass"]["attempts"]
+    assert n_full == len(full.records) - 1  # every record but the orbits' is an attempt
+    budget = n_full // 2
+    for workers in (1, 2):
+        runs = [_search(workers, max_attempts=budget).run() for _ in range(2)]
+        for r in runs:
+            assert r.extra["final_pass"]["attempts"] == budget == len(r.records) - 1
+            assert r.established.startswith(f"attempt budget of {budget} reached at k = {r.k}")
+            assert r.feasible and r.k >= full.k
+        np.testing.assert_array_equal(runs[0].state.orbit_label, runs[1].state.orbit_label)
+        np.testing.assert_array_equal(runs[0].state.x, runs[1].state.x)
+    roomy = _search(2, max_attempts=n_full + 50).run()
+    assert roomy.k == full.k and roomy.established.startswith("k_min =")
+    np.testing.assert_array_equal(roomy.state.orbit_label, full.state.orbit_label)
+    np.testing.assert_array_equal(roomy.state.x, full.state.x)
+
+
 def test_final_pass_stream_reads_results_in_order():
     """The final pass runs its attempts a few ahead in the workers and reads them in
     order: the first feasible merge wins, every failure before it is on record and
