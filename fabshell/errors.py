@@ -26,8 +26,9 @@ class ConvergenceError(FabshellError):
 
 
 class FormError(FabshellError):
-    """The planar-quad shell has lost the form-found one (flat, collapsed faces,
-    below the ground); no package is written.  Exit code of infeasibility."""
+    """The planar-quad shell has lost the form-found one (flat, faces that are
+    triangles or turned over, below the ground); no package is written.  Exit
+    code of infeasibility."""
 
     exit_code = 3
 
