@@ -6,7 +6,7 @@ from conftest import formfound
 
 from fabshell.metrics import VertexMetrics
 from fabshell.params import RunParameters
-from fabshell.search import MergeSearch
+from fabshell.search import MergeSearch, Stop
 from fabshell.surface import build_design_surface
 from fabshell.symmetry import detect_symmetry, symmetrize
 
@@ -67,7 +67,7 @@ def test_final_pass_stream_reads_results_in_order():
     process trying them one by one keeps."""
     s2, s1 = _search(2), _search(1)
     for s in (s1, s2):
-        s.deadline = float("inf")
+        s.deadline = Stop(float("inf"))
         s.failed, s.tries, s.missed_by, s.version = {}, {}, {}, 0
     st = s1.initial_state()
     cands = s1.candidates(st, {}, st.k - 1)
@@ -76,7 +76,7 @@ def test_final_pass_stream_reads_results_in_order():
     order = far + [near] + far[:2]  # five that fail, the one that works, two more
     try:
         n0 = len(s2.records)
-        won, failed = s2._attempt_stream(st, order, "test", float("inf"))
+        won, failed = s2._attempt_stream(st, order, "test", Stop(float("inf")))
     finally:
         s2._pool.shutdown()
         s2._pool = None
@@ -93,7 +93,7 @@ def test_final_pass_stream_reads_results_in_order():
     np.testing.assert_allclose(won.x, alone.x, atol=1e-9)
     # past the stop time nothing is started
     n1 = len(s2.records)
-    assert s2._attempt_stream(st, order, "test", 0.0) == (None, 0) and len(s2.records) == n1
+    assert s2._attempt_stream(st, order, "test", Stop(0.0)) == (None, 0) and len(s2.records) == n1
     s2._pool.shutdown()
     s2._pool = None
 
@@ -105,7 +105,7 @@ def _split_in_one_and_two_processes(first_pairs: int, n_groups: int) -> dict:
     out = {}
     for workers in (1, 2):
         s = _search(workers)
-        s.deadline = float("inf")
+        s.deadline = Stop(float("inf"))
         s.failed, s.tries, s.missed_by, s.version = {}, {}, {}, 0
         st = s.initial_state()
         order = s.candidates(st, {}, 2)[:first_pairs] + s.candidates(st, {}, st.k - 1)[::-1]
@@ -270,7 +270,7 @@ def test_after_a_merge_of_the_heavier_damping_the_next_pass_begins_with_earlier_
     heavier damping made."""
     s = _search(1, "c2-192")
     st = s.initial_state()
-    s.deadline = float("inf")
+    s.deadline = Stop(float("inf"))
     s.failed, s.tries, s.missed_by, s.near_miss, s.heavy_failed = {}, {}, {}, {}, {}
     s.pass_complete, s.pass_complete_k, s.reach = {}, -1, s.verify_neighbors
     s.version, s._carried_version, s._heavy_found_last = 3, -1, True
@@ -322,7 +322,7 @@ def test_a_merge_is_kept_on_the_measured_tolerances_not_the_internal_targets():
     vertices (and the collapse guard), not the optimizer's internal targets, which
     lie inside the reported tolerances; every attempt of a search follows it."""
     s = _search(1)
-    s.deadline = float("inf")
+    s.deadline = Stop(float("inf"))
     st = s.initial_state()
     groups = s._disjoint_groups(st, s.candidates(st, {}), 6)
     # one merge alone, and all of them at once (12 sets to at most 6: too many)
@@ -385,7 +385,7 @@ def test_an_attempt_whose_vertices_fail_is_not_built_and_its_solids_would_fail()
     solids; measured on its solids all the same (and with the minimax bevels),
     it fails there too, with the same vertex-only values."""
     s = _search(1)
-    s.deadline = float("inf")
+    s.deadline = Stop(float("inf"))
     st = s.initial_state()
     groups = s._disjoint_groups(st, s.candidates(st, {}), 6)
     new, vm, (prob, res, a) = s.attempt(st, sum(groups, []), "test")  # 12 sets to 6
@@ -405,7 +405,7 @@ def test_bevels_that_miss_only_facing_are_replaced_by_the_minimax_bevels():
     bevels miss it is rescued by the minimax LP: measured again on the solids, it
     meets every tolerance, with a facing deviation no larger than the kept one's."""
     s = _search(1)
-    s.deadline = float("inf")
+    s.deadline = Stop(float("inf"))
     st = s.initial_state()
     groups = s._disjoint_groups(st, s.candidates(st, {}), 1)
     new, m, (prob, res, a) = s.attempt(st, groups[0], "test")
@@ -436,7 +436,7 @@ def test_an_attempt_far_from_every_tolerance_is_given_up_early():
     from fabshell.search import give_up_limits
 
     s = _search(1)
-    s.deadline = float("inf")
+    s.deadline = Stop(float("inf"))
     t = s.params.tolerances
     # each limit: the optimizer's scaled violation at the reported tolerance
     internal = {
@@ -487,7 +487,7 @@ def test_final_pass_tries_untried_merges_first_then_the_nearest_misses():
     the front, then the tried ones by how far their last attempt missed (recorded
     by the attempts themselves, in units of the reported tolerances)."""
     s = _search(1)
-    s.deadline = float("inf")
+    s.deadline = Stop(float("inf"))
     s.failed, s.tries, s.missed_by, s.version = {}, {}, {}, 0
     st = s.initial_state()
     cands = s.candidates(st, {}, 2)
@@ -562,7 +562,7 @@ def _walked_c2_192(steps: int):
     """A c2-192 search (one process) and the geometry its first ``steps`` kept single
     merges reach (each the first of the 2-nearest candidates that is kept)."""
     s = _search(1, "c2-192")
-    s.deadline = float("inf")
+    s.deadline = Stop(float("inf"))
     st = s.initial_state()
     for _ in range(steps):
         for c in s.candidates(st, {}, 2):
