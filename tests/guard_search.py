@@ -27,7 +27,7 @@ import numpy as np
 GUARD = Path(__file__).parent / "data" / "search_guard.json"
 # c2-768 is the one of these the 120 s budget cuts today: about as many attempts
 # as it reads in 120 s on this machine (measured, docs/benchmarks.md)
-ATTEMPTS_C2_768 = 0
+ATTEMPTS_C2_768 = 5500  # it read 5,531 in 120 s on 2026-12-18 (k = 100)
 
 # (label, case, parameters): attempt budgets chosen so that each search runs
 # about as far as it does today within the default 120 s on this machine
@@ -61,7 +61,8 @@ def fingerprint(case: str, params: dict) -> dict:
         "search_vertices": digest(np.asarray(st.x, np.float64)),
         "bevels": digest(np.asarray(st.slot_bevels, np.float64)),
         "final_vertices": digest(np.asarray(r.optimized.vertices, np.float64)),
-        "feasible": bool(r.feasible),
+        "final_molds": digest(np.asarray(r.molds.molds, np.float64)),
+        "feasible": bool(r.metrics.feasible),
         "seconds": round(time.perf_counter() - t, 1),
         "established": r.search.established,
     }
@@ -78,11 +79,16 @@ def main(argv: list[str]) -> int:
             ref = recorded[label]
             keys = [k for k in fp if k not in ("seconds", "established")]
             diff = [k for k in keys if fp[k] != ref[k]]
-            print(f"{label}: k = {fp['k']} ({fp['seconds']} s) " + (f"DIFFERS in {diff}" if diff else "same"))
+            print(
+                f"{label}: k = {fp['k']} ({fp['seconds']} s) "
+                + (f"DIFFERS in {diff}" if diff else "same")
+            )
             if diff:
                 bad.append(label)
         else:
-            print(f"{label}: k = {fp['k']}, {fp['attempts']} attempts, {fp['seconds']} s", flush=True)
+            print(
+                f"{label}: k = {fp['k']}, {fp['attempts']} attempts, {fp['seconds']} s", flush=True
+            )
     if mode == "record":
         GUARD.parent.mkdir(exist_ok=True)
         GUARD.write_text(json.dumps(out, indent=1) + "\n")
