@@ -1,256 +1,36 @@
-"""The k_min search: the fewest sets of congruent elements that meet every tolerance
-(SPEC section 6).
-
-Strategy -- merge from the symmetry orbits, with warm starts:
-
-1. One set per orbit of the shell's proper symmetries (k = N/g) is exactly
-   congruent; with bisector bevels at every slot it meets every tolerance
-   without moving a vertex.  That is the first feasible k.
-2. Rounds of merges: every set is paired with the sets nearest to it in
-   shape (a k-d tree on edge-length and diagonal descriptors over the four
-   cyclic correspondences); a batch of disjoint pairs, nearest first, is
-   merged at once and the geometry re-optimized from the last feasible one
-   (:func:`fabshell.optimize.optimize`).  If every tolerance then holds --
-   measured on the solids by :mod:`fabshell.metrics` -- the batch is kept and
-   the next one is twice as large; if not, the merged sets where the
-   violations are (or half the batch) are split again and the rest retried.
-   A pair that fails alone is not tried again in this pass.
-3. When no pair is left, every set is paired with its two nearest sets and
-   each pair not yet failed on the final geometry is tried once more, alone;
-   while time is left the pass widens (4, 8, ... nearest, up to every pair of
-   sets).  If none succeeds, k_min is established as "k_min feasible; each of
-   the P merges to k_min - 1 (each set with its R nearest, or every pair)
-   tried and infeasible".  A success continues the pass from the new
-   geometry (every candidate untried there).  The near misses
-   of a complete pass (measured, not given up) are tried once more with a
-   heavier damping; when that is what found the last merge, the next pass
-   begins with a few more of the earlier near misses, with that damping.
-   Once every pair has been tried and time is left, the 2-nearest merges are
-   tried once more with the other least squares (the guarded one for a
-   default search; ``guarded_merges`` makes it the search's own for single
-   merges).
-4. With ``search_paths`` > 1 each path stops at its first final pass, and
-   steps 2-3 run again from the orbits, path after path while the budget
-   lasts: path 2 in the order of shape with the other least squares, the
-   later ones with the candidate orders perturbed and the two least squares
-   in turn; the path with the smallest k is the answer, and with time left
-   its final passes widen as in step 3.
-
-Every attempt is recorded (k, feasible, every metric, seconds): the
-convergence curves of the paper's Figs. 10-12.  k never rises above N/g,
-because step 1 is feasible by construction.
-"""
+"""The merge search (:class:`MergeSearch`): its strategy is in :mod:`fabshell.search`."""
 
 from __future__ import annotations
 
 import time
 import zlib
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .clustering import Assignment
-from .elements import BevelMode
-from .errors import InputError, format_ids
-from .geometry import face_areas
-from .mesh import QuadMesh
-from .metrics import Metrics, VertexMetrics, measure, measure_vertices
-from .molds import MoldSet, build_molds
-from .optimize import (
+from ..clustering import Assignment
+from ..elements import BevelMode
+from ..errors import InputError, format_ids
+from ..geometry import face_areas
+from ..mesh import QuadMesh
+from ..metrics import Metrics, VertexMetrics, measure, measure_vertices
+from ..molds import MoldSet, build_molds
+from ..optimize import (
     CongruenceProblem,
-    InternalTolerances,
     OptimizeOptions,
     excess,
     minimax_bevels,
     optimize,
 )
-from .params import RunParameters
-from .progress import call
-from .surface import DesignSurface
-from .symmetry import Symmetry
-
-
-@dataclass(frozen=True)
-class SearchRecord:
-    """One attempt of the search."""
-
-    k: int
-    feasible: bool
-    metrics: dict
-    seconds: float
-    merges: int
-    note: str
-    optimizer_worst: dict = field(default_factory=dict)
-    at_s: float = float("nan")  # wall clock since the search began, when the attempt ended
-    # the reported tolerance missed by the most: measured, or, for an attempt
-    # given up and not measured, by the optimizer's last point in units of the
-    # reported tolerances
-    missed_most: str | None = None
-
-    @property
-    def binding(self) -> str | None:
-        """What failed an infeasible attempt: the reported tolerance it missed by the
-        most (``missed_most``), else — every one met — the internal target the
-        optimizer missed by the most (the collapse guard, say); None for a kept
-        attempt."""
-        if self.feasible:
-            return None
-        if self.missed_most is not None:
-            return self.missed_most
-        bad = {k: v for k, v in self.optimizer_worst.items() if v > 1.0}
-        return max(bad, key=bad.get) if bad else None
-
-    def to_dict(self) -> dict:
-        return {
-            "k": self.k,
-            "feasible": self.feasible,
-            "metrics": self.metrics,
-            "seconds": self.seconds,
-            "merges_tried": self.merges,
-            "note": self.note,
-            "optimizer_worst": self.optimizer_worst,
-            "binding": self.binding,
-            "at_s": self.at_s,
-        }
-
-
-@dataclass(frozen=True)
-class SearchState:
-    """A partition of the orbits into sets with the geometry that makes it congruent."""
-
-    orbit_label: np.ndarray  # (n_orbits,) set of each orbit, 0..k-1
-    orbit_perm: np.ndarray  # (n_orbits, 4): slot j of the set is the rep face's vertex perm[j]
-    x: np.ndarray  # (n, 3) vertices
-    slot_bevels: np.ndarray  # (k, 4)
-
-    @property
-    def k(self) -> int:
-        return int(self.orbit_label.max()) + 1
-
-
-@dataclass(frozen=True)
-class WarmStart:
-    """A earlier answer to start the search from (e.g. the package of a stricter run).
-
-    Face level, as a package stores it: ``labels (N,)`` set of each face,
-    ``perm (N, 4)`` face vertex of each mold slot, ``vertices (n, 3)``,
-    ``slot_bevels (k, 4)`` (rad), ``source`` what it came from (for the record).
-    """
-
-    labels: np.ndarray
-    perm: np.ndarray
-    vertices: np.ndarray
-    slot_bevels: np.ndarray
-    source: str
-    faces: np.ndarray | None = None  # (N, 4) the mesh it was made on, checked when given
-    faired: bool | None = None  # whether its shell was faired (None: not recorded)
-
-
-@dataclass(frozen=True)
-class SearchResult:
-    state: SearchState
-    assignment: Assignment
-    molds: MoldSet
-    metrics: Metrics
-    records: list
-    established: str
-    feasible: bool
-    seconds: float
-    n_orbits: int
-    rounds: int
-    extra: dict = field(default_factory=dict)
-
-    @property
-    def k(self) -> int:
-        return self.state.k
-
-
-@dataclass(frozen=True)
-class Stop:
-    """When a stage of the search stops: at a time of the monotonic clock
-    (``time.perf_counter()``) or once it has read ``attempts`` optimized
-    attempts (None: no such limit), whichever comes first.  The attempt count
-    does not depend on the machine's speed: a search cut only by it gives the
-    same answer anywhere (``max_attempts``)."""
-
-    clock_s: float
-    attempts: int | None = None
-
-    def reached(self, attempts_read: int) -> bool:
-        return self.attempts_reached(attempts_read) or time.perf_counter() > self.clock_s
-
-    def attempts_reached(self, attempts_read: int) -> bool:
-        return self.attempts is not None and attempts_read >= self.attempts
-
-    def earlier(self, other: Stop) -> Stop:
-        """Whichever of the two comes first, in each of its limits."""
-        limits = [a for a in (self.attempts, other.attempts) if a is not None]
-        return Stop(min(self.clock_s, other.clock_s), min(limits) if limits else None)
-
-
-def internal_tolerances(params: RunParameters) -> InternalTolerances:
-    """The optimizer's targets, inside the reported tolerances (see optimize.InternalTolerances)."""
-    t = params.tolerances
-    return InternalTolerances(
-        feature_m=None if t.congruence_mm is None else 0.5 * t.congruence_mm * 1e-3,
-        planar_m=None if t.planar_mm is None else 0.8 * t.planar_mm * 1e-3,
-        surface_m=None if t.surface_m is None else 0.9 * t.surface_m,
-        facing_rad=None if t.facing_rad is None else 0.9 * t.facing_rad,
-        area_spread=None if t.volume_spread is None else 0.8 * t.volume_spread,
-    )
-
-
-def give_up_limits(params: RunParameters, tol: InternalTolerances) -> tuple[tuple[str, float], ...]:
-    """Per tolerance block, the optimizer's worst scaled violation (relative to the
-    internal target ``tol``) at which a point just meets the *reported*
-    tolerance: ``reported / internal``.  Only tolerances that are reported
-    (the collapse guard is not one)."""
-    t = params.tolerances
-    pairs = [
-        ("congruence", t.congruence_mm, tol.feature_m, 1e-3),
-        ("planarity", t.planar_mm, tol.planar_m, 1e-3),
-        ("surface", t.surface_m, tol.surface_m, 1.0),
-        ("facing", t.facing_rad, tol.facing_rad, 1.0),
-        ("volume", t.volume_spread, tol.area_spread, 1.0),
-    ]
-    return tuple(
-        (name, reported * unit / internal)
-        for name, reported, internal, unit in pairs
-        if reported is not None and internal
-    )
-
-
-# The search whose attempts a worker process runs: set in the parent before the
-# pool forks, so every worker inherits the mesh, surface and caches without pickling.
-_WORKER_SEARCH = None
-
-
-def _attempt_in_worker(
-    st: SearchState, pairs, note: str, mu0: float | None = None, guarded: bool = False
-):
-    """One attempt in a worker: (new state or None, its records).  ``guarded``:
-    the parent's path's least squares (the worker was forked before the path began)."""
-    s = _WORKER_SEARCH
-    s.progress = None  # only the parent reports progress
-    s.records = []
-    s.restore_projection_starts()
-    new, _, _ = s.attempt(st, pairs, note, give_up=True, mu0=mu0, guarded=guarded)
-    return new, list(s.records)
-
-
-def _batch_in_worker(st: SearchState, groups: list, note: str):
-    """A batch of merge groups in a worker, optimized to the end as a batch is:
-    (new state or None, its records, the indices into its flat pairs that
-    :meth:`MergeSearch.implicated` finds violated, or None when kept)."""
-    s = _WORKER_SEARCH
-    s.progress = None
-    s.records = []
-    s.restore_projection_starts()
-    flat = [g for grp in groups for g in grp]
-    new, _, (prob, res, a) = s.attempt(st, flat, note)
-    bad_flat = None if new is not None else s.implicated(st, prob, res, a, flat)
-    return new, list(s.records), bad_flat
+from ..params import RunParameters
+from ..progress import call
+from ..surface import DesignSurface
+from ..symmetry import Symmetry
+from . import workers
+from .state import SearchRecord, SearchResult, SearchState, Stop, WarmStart
+from .targets import give_up_limits, internal_tolerances
+from .workers import _attempt_in_worker, _batch_in_worker
 
 
 class MergeSearch:
@@ -416,8 +196,8 @@ class MergeSearch:
         move, their mold features are free, every other set keeps its shape.
         """
         if self._param is None:
-            from .optimize import optimization_free_mask
-            from .symmetry import SymmetricParam
+            from ..optimize import optimization_free_mask
+            from ..symmetry import SymmetricParam
 
             self._param = SymmetricParam(
                 self.sym, optimization_free_mask(self.mesh), proper_only=not self.mirror
@@ -1588,12 +1368,11 @@ class MergeSearch:
 
     def _worker_pool(self):
         """The worker processes (forked on first use: they inherit this search)."""
-        global _WORKER_SEARCH
         if self._pool is None:
             import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor
 
-            _WORKER_SEARCH = self
+            workers.WORKER_SEARCH = self
             self._fork_starts = (
                 {key: dict(c) for key, c in self.design._cache.items()},
                 self._centroid_uv,
@@ -1727,7 +1506,7 @@ class MergeSearch:
 
     def _resolve(self, st: SearchState, c):
         """The pair with the best correspondence between its two sets in ``st``."""
-        from .similarity import best_alignment
+        from ..similarity import best_alignment
 
         C = self._set_shapes(st)
         a, b = st.orbit_label[c[1]], st.orbit_label[c[2]]

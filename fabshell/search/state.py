@@ -1,0 +1,130 @@
+"""The search's plain data: its records, states, warm starts, results and stops."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..clustering import Assignment
+from ..metrics import Metrics
+from ..molds import MoldSet
+
+
+@dataclass(frozen=True)
+class SearchRecord:
+    """One attempt of the search."""
+
+    k: int
+    feasible: bool
+    metrics: dict
+    seconds: float
+    merges: int
+    note: str
+    optimizer_worst: dict = field(default_factory=dict)
+    at_s: float = float("nan")  # wall clock since the search began, when the attempt ended
+    # the reported tolerance missed by the most: measured, or, for an attempt
+    # given up and not measured, by the optimizer's last point in units of the
+    # reported tolerances
+    missed_most: str | None = None
+
+    @property
+    def binding(self) -> str | None:
+        """What failed an infeasible attempt: the reported tolerance it missed by the
+        most (``missed_most``), else — every one met — the internal target the
+        optimizer missed by the most (the collapse guard, say); None for a kept
+        attempt."""
+        if self.feasible:
+            return None
+        if self.missed_most is not None:
+            return self.missed_most
+        bad = {k: v for k, v in self.optimizer_worst.items() if v > 1.0}
+        return max(bad, key=bad.get) if bad else None
+
+    def to_dict(self) -> dict:
+        return {
+            "k": self.k,
+            "feasible": self.feasible,
+            "metrics": self.metrics,
+            "seconds": self.seconds,
+            "merges_tried": self.merges,
+            "note": self.note,
+            "optimizer_worst": self.optimizer_worst,
+            "binding": self.binding,
+            "at_s": self.at_s,
+        }
+
+
+@dataclass(frozen=True)
+class SearchState:
+    """A partition of the orbits into sets with the geometry that makes it congruent."""
+
+    orbit_label: np.ndarray  # (n_orbits,) set of each orbit, 0..k-1
+    orbit_perm: np.ndarray  # (n_orbits, 4): slot j of the set is the rep face's vertex perm[j]
+    x: np.ndarray  # (n, 3) vertices
+    slot_bevels: np.ndarray  # (k, 4)
+
+    @property
+    def k(self) -> int:
+        return int(self.orbit_label.max()) + 1
+
+
+@dataclass(frozen=True)
+class WarmStart:
+    """A earlier answer to start the search from (e.g. the package of a stricter run).
+
+    Face level, as a package stores it: ``labels (N,)`` set of each face,
+    ``perm (N, 4)`` face vertex of each mold slot, ``vertices (n, 3)``,
+    ``slot_bevels (k, 4)`` (rad), ``source`` what it came from (for the record).
+    """
+
+    labels: np.ndarray
+    perm: np.ndarray
+    vertices: np.ndarray
+    slot_bevels: np.ndarray
+    source: str
+    faces: np.ndarray | None = None  # (N, 4) the mesh it was made on, checked when given
+    faired: bool | None = None  # whether its shell was faired (None: not recorded)
+
+
+@dataclass(frozen=True)
+class SearchResult:
+    state: SearchState
+    assignment: Assignment
+    molds: MoldSet
+    metrics: Metrics
+    records: list
+    established: str
+    feasible: bool
+    seconds: float
+    n_orbits: int
+    rounds: int
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def k(self) -> int:
+        return self.state.k
+
+
+@dataclass(frozen=True)
+class Stop:
+    """When a stage of the search stops: at a time of the monotonic clock
+    (``time.perf_counter()``) or once it has read ``attempts`` optimized
+    attempts (None: no such limit), whichever comes first.  The attempt count
+    does not depend on the machine's speed: a search cut only by it gives the
+    same answer anywhere (``max_attempts``)."""
+
+    clock_s: float
+    attempts: int | None = None
+
+    def reached(self, attempts_read: int) -> bool:
+        return self.attempts_reached(attempts_read) or time.perf_counter() > self.clock_s
+
+    def attempts_reached(self, attempts_read: int) -> bool:
+        return self.attempts is not None and attempts_read >= self.attempts
+
+    def earlier(self, other: Stop) -> Stop:
+        """Whichever of the two comes first, in each of its limits."""
+        limits = [a for a in (self.attempts, other.attempts) if a is not None]
+        return Stop(min(self.clock_s, other.clock_s), min(limits) if limits else None)
