@@ -606,16 +606,16 @@ def optimizer_one(name: str = "c2-768", merge_fraction: str = "0.05", seconds: s
         if len(pairs) == n_merge:
             break
     lab, perm = search.merged_state(st0, pairs)
-    a = search.assignment(lab, perm)
+    a = search.evaluator.assignment(lab, perm)
     budget = float(seconds)
 
     def problem(**kw):
-        p = search._problem(a, st0, lab)
+        p = search.problem(a, st0, lab)
         p.opt = replace(search.opt, max_seconds=budget, **kw)
         return p
 
     def outcome(p, z, evals, secs, status):
-        m, _ = search.measure(p.vertices(z), a, p.slot_bevels(z))
+        m, _ = search.evaluator.measure(p.vertices(z), a, p.slot_bevels(z))
         return {
             "feasible_internal": bool(p.feasible(z)),
             "worst_scaled": float(max(p.worst(z).values())),

@@ -243,7 +243,7 @@ def run_shell(
     t = time.perf_counter()
     st = result.state
     a = result.assignment
-    prob = search._problem(a, st, st.orbit_label)
+    prob = search.problem(a, st, st.orbit_label)
     prob.opt = replace(
         search.opt,
         algorithm=params.extra.get("nlopt_algorithm", "LD_MMA"),
@@ -259,8 +259,8 @@ def run_shell(
     polish = {"algorithm": prob.opt.algorithm, "objective_before": f0}
     if prob.opt.max_evaluations > 0:
         res = optimize(prob, z0, progress)
-        m_new, b_new = search.measure_unfolded(prob, res.vertices, a, res.bevels)
-        accepted = search.keeps(m_new, res.worst)  # the rule of the search
+        m_new, b_new = search.evaluator.measure_unfolded(prob, res.vertices, a, res.bevels)
+        accepted = search.evaluator.keeps(m_new, res.worst)  # the rule of the search
         polish.update(
             objective_after=res.objective, evaluations=res.nlopt_evaluations, accepted=accepted
         )
@@ -269,9 +269,9 @@ def run_shell(
     # the best bevels for the final geometry (largest facing deviation minimised)
     if search.mode.value == "mold":
         b_lp, dev = minimax_bevels(prob, x, params.thickness_m)
-        m_old, _ = search.measure(x, a, bevels)
+        m_old, _ = search.evaluator.measure(x, a, bevels)
         if b_lp is not None and dev <= m_old.facing_deviation_rad.value:
-            m_lp, _ = search.measure(x, a, b_lp)
+            m_lp, _ = search.evaluator.measure(x, a, b_lp)
             if m_lp.feasible or not m_old.feasible:
                 bevels = b_lp
                 polish["minimax_facing_rad"] = dev

@@ -240,16 +240,16 @@ def test_fold_guard_keeps_the_orbit_start_valid():
     m, sym, ds = shell("c1-512")
     s = MergeSearch(m, ds, sym, RunParameters())
     st0 = s.initial_state()
-    a = s.assignment(st0.orbit_label, st0.orbit_perm)
-    met, ms = s.measure(st0.x, a, st0.slot_bevels)
+    a = s.evaluator.assignment(st0.orbit_label, st0.orbit_perm)
+    met, ms = s.evaluator.measure(st0.x, a, st0.slot_bevels)
     assert met.folded_solids == 0 and not folded_solids(ms.elements.vertices).any()
     assert met.feasible, met.failing()
     # the bisector bevels alone would fold elements here (the reason for the guard)
     from fabshell.search import SearchState
 
     bare = SearchState(st0.orbit_label, st0.orbit_perm, st0.x, np.zeros_like(st0.slot_bevels))
-    prob = s._problem(a, bare, st0.orbit_label)
-    bis, _ = s.measure(st0.x, a, prob.slot_bevels(prob.initial_z()))
+    prob = s.problem(a, bare, st0.orbit_label)
+    bis, _ = s.evaluator.measure(st0.x, a, prob.slot_bevels(prob.initial_z()))
     assert bis.folded_solids > 0
 
 

@@ -331,12 +331,12 @@ def test_a_merge_is_kept_on_the_measured_tolerances_not_the_internal_targets():
     bad = [m for new, m, _ in results if new is None and m is not None]
     assert good and bad
     m, res = good[0]
-    assert m.feasible and s.keeps(m, res.worst)
+    assert m.feasible and s.evaluator.keeps(m, res.worst)
     # the same point, as if it had missed an internal target by a margin: still kept
     missed = dict(res.worst) | {"surface": 1.05, "congruence": 1.6}
-    assert s.keeps(m, missed)
-    assert not s.keeps(m, dict(res.worst) | {"area": 1.01})  # collapsing faces: never
-    assert not any(s.keeps(mb, res.worst) for mb in bad)  # a failed measure: never
+    assert s.evaluator.keeps(m, missed)
+    assert not s.evaluator.keeps(m, dict(res.worst) | {"area": 1.01})  # collapsing faces: never
+    assert not any(s.evaluator.keeps(mb, res.worst) for mb in bad)  # a failed measure: never
     # every attempt of a whole search: feasible on record only when its measured
     # values meet the reported tolerances, infeasible only for a measured reason
     t = s.params.tolerances
@@ -391,10 +391,12 @@ def test_an_attempt_whose_vertices_fail_is_not_built_and_its_solids_would_fail()
     new, vm, (prob, res, a) = s.attempt(st, sum(groups, []), "test")  # 12 sets to 6
     rec = s.records[-1]
     assert new is None and isinstance(vm, VertexMetrics) and vm.failing()
-    assert "solids not built" in rec.note and not rec.feasible and not s.keeps(vm, res.worst)
+    assert (
+        "solids not built" in rec.note and not rec.feasible and not s.evaluator.keeps(vm, res.worst)
+    )
     assert set(rec.metrics) == set(vm.values())
-    for bevels in (res.bevels, s.minimax_rescue(prob, res.vertices, a)[1]):
-        m, _ = s.measure(res.vertices, a, bevels)
+    for bevels in (res.bevels, s.evaluator.minimax_rescue(prob, res.vertices, a)[1]):
+        m, _ = s.evaluator.measure(res.vertices, a, bevels)
         assert not m.feasible and set(vm.failing()) <= set(m.failing())
         for name in ("surface_deviation_m", "planarity_mm", "orientation_rad"):
             assert np.isclose(getattr(m, name).value, getattr(vm, name).value, rtol=1e-9)
@@ -413,16 +415,16 @@ def test_bevels_that_miss_only_facing_are_replaced_by_the_minimax_bevels():
     # every bevel 0.06 rad steeper: each contact's two side faces 0.12 rad apart,
     # a facing deviation (half of it) of 0.06 rad against the tolerance of 0.035
     tilted = new.slot_bevels + 0.06
-    m_bad, _ = s.measure(new.x, a, tilted)
+    m_bad, _ = s.evaluator.measure(new.x, a, tilted)
     assert m_bad.failing() == ["facing_deviation_rad"]
     assert m_bad.facing_deviation_rad.value > s.params.tolerances.facing_rad
-    assert s._bevels_may_rescue(m_bad, res.worst)
-    m_lp, b_lp = s.minimax_rescue(prob, new.x, a)
-    assert m_lp.feasible and s.keeps(m_lp, res.worst)
+    assert s.evaluator.bevels_may_rescue(m_bad, res.worst)
+    m_lp, b_lp = s.evaluator.minimax_rescue(prob, new.x, a)
+    assert m_lp.feasible and s.evaluator.keeps(m_lp, res.worst)
     assert m_lp.facing_deviation_rad.value <= m.facing_deviation_rad.value + 1e-9
     assert b_lp.shape == new.slot_bevels.shape
     # a result failing something bevels cannot change is not offered to the LP
-    assert not s._bevels_may_rescue(m_bad, dict(res.worst) | {"area": 1.5})
+    assert not s.evaluator.bevels_may_rescue(m_bad, dict(res.worst) | {"area": 1.5})
 
 
 def test_an_attempt_far_from_every_tolerance_is_given_up_early():
@@ -471,12 +473,12 @@ def test_an_attempt_far_from_every_tolerance_is_given_up_early():
     over = {b: res.worst[b] / lim for b, lim in limits.items()}
     assert rec.binding == max(over, key=over.get)
     # and the independent measure of that point agrees: some reported tolerance missed
-    m_given_up, _ = s.measure(res.vertices, a, res.bevels)
+    m_given_up, _ = s.evaluator.measure(res.vertices, a, res.bevels)
     assert not m_given_up.feasible
     s.opt = replace(s.opt, give_up_schedule=())
     new_full, m_full, (_, res_full, _) = s.attempt(st, everything, "test", give_up=True)
     assert res_full.gave_up is None and res_full.lm_iterations > 3
-    assert new_full is None and not s.keeps(m_full, res_full.worst)
+    assert new_full is None and not s.evaluator.keeps(m_full, res_full.worst)
     s.opt = replace(s.opt, give_up_schedule=type(s).give_up_schedule)  # the search's own
     new_one, _, (_, res_one, _) = s.attempt(st, groups[0], "test", give_up=True)
     assert new_one is not None and res_one.gave_up is None
@@ -553,8 +555,8 @@ def test_later_search_paths_keep_the_smallest_k_and_say_which_path_it_is():
     done = fp["complete_at_s"]
     assert best[0]["began_s"] <= done["2"] <= best[0]["ended_s"] + 1e-3
     assert done["all"] <= best[0]["widened"]["ended_s"] + 1e-3
-    a = s.assignment(r.state.orbit_label, r.state.orbit_perm)
-    m, _ = s.measure(r.state.x, a, r.state.slot_bevels)
+    a = s.evaluator.assignment(r.state.orbit_label, r.state.orbit_perm)
+    m, _ = s.evaluator.measure(r.state.x, a, r.state.slot_bevels)
     assert m.feasible and a.k == r.k
 
 
@@ -595,7 +597,7 @@ def test_the_guarded_least_squares_keeps_merges_the_default_loses():
             new, _, (prob, res, a) = s.attempt(st, grp, "test", give_up=True, guarded=guarded)
             kept[i, guarded] = new is not None
             if new is not None:
-                m, _ = s.measure(new.x, a, new.slot_bevels)
+                m, _ = s.evaluator.measure(new.x, a, new.slot_bevels)
                 assert m.feasible
             if guarded and res.returned_within:
                 limits = dict(s.opt.give_up_limits)
@@ -627,8 +629,8 @@ def test_the_last_stage_tries_the_2_nearest_merges_with_the_guarded_least_square
     kept = [rec for rec in r1.records if rec.feasible and "guarded least squares" in rec.note]
     assert kept and all(rec.note.startswith("final pass (2 nearest)") for rec in kept)
     assert r1.k < r0.k and r1.feasible and r1.extra["final_pass"]["reach"] == "all"
-    a = s1.assignment(r1.state.orbit_label, r1.state.orbit_perm)
-    m, _ = s1.measure(r1.state.x, a, r1.state.slot_bevels)
+    a = s1.evaluator.assignment(r1.state.orbit_label, r1.state.orbit_perm)
+    m, _ = s1.evaluator.measure(r1.state.x, a, r1.state.slot_bevels)
     assert m.feasible and a.k == r1.k
     n2 = len(s1.candidates(r1.state, {}, 2))
     assert r1.extra["final_pass"]["other_least_squares_infeasible"] == n2
@@ -663,7 +665,7 @@ def test_a_final_pass_merge_continues_the_pass_from_its_geometry():
     first_kept = next(i for i, rec in enumerate(off) if rec.feasible)
     assert any(rec.note.startswith("round") for rec in off[first_kept:])
     assert r.feasible and r.extra["final_pass"]["reach"] == "all"
-    a = s.assignment(r.state.orbit_label, r.state.orbit_perm)
-    m, _ = s.measure(r.state.x, a, r.state.slot_bevels)
+    a = s.evaluator.assignment(r.state.orbit_label, r.state.orbit_perm)
+    m, _ = s.evaluator.measure(r.state.x, a, r.state.slot_bevels)
     assert m.feasible and a.k == r.k
     assert not s.candidates(r.state, {k for k, v in s.failed.items() if v == s.version}, 2)

@@ -28,12 +28,12 @@ def test_package_becomes_the_same_search_state(c2_48_package, search):
     w = warm_start_from_manifest(load_manifest(out), str(out))
     st = search.state_from_warm_start(w)
     assert st.k == man["k"]
-    a = search.assignment(st.orbit_label, st.orbit_perm)
+    a = search.evaluator.assignment(st.orbit_label, st.orbit_perm)
     # same partition (cluster ids may be numbered differently) and the same mold slots
     pairs = {(int(x), int(y)) for x, y in zip(a.labels, w.labels, strict=True)}
     assert len(pairs) == man["k"]
     np.testing.assert_array_equal(a.perm, w.perm)
-    m, _ = search.measure(st.x, a, st.slot_bevels)
+    m, _ = search.evaluator.measure(st.x, a, st.slot_bevels)
     assert m.feasible  # the package met every tolerance, so its state does
     assert m.congruence_error_mm.value == pytest.approx(
         man["metrics"]["congruence_error_mm"]["value"], abs=1e-6

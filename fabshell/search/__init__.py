@@ -41,12 +41,14 @@ convergence curves of the paper's Figs. 10-12.  k never rises above N/g,
 because step 1 is feasible by construction.
 """
 
+from .evaluator import ShellEvaluator
 from .merge import MergeSearch
 from .state import SearchRecord, SearchResult, SearchState, Stop, WarmStart
 from .targets import give_up_limits, internal_tolerances
 
 __all__ = [
     "MergeSearch",
+    "ShellEvaluator",
     "SearchRecord",
     "SearchResult",
     "SearchState",

@@ -12,10 +12,8 @@ from scipy.spatial import cKDTree
 from ..clustering import Assignment
 from ..elements import BevelMode
 from ..errors import InputError, format_ids
-from ..geometry import face_areas
 from ..mesh import QuadMesh
-from ..metrics import Metrics, VertexMetrics, measure, measure_vertices
-from ..molds import MoldSet, build_molds
+from ..metrics import Metrics, VertexMetrics
 from ..optimize import (
     CongruenceProblem,
     OptimizeOptions,
@@ -28,6 +26,7 @@ from ..progress import call
 from ..surface import DesignSurface
 from ..symmetry import Symmetry
 from . import workers
+from .evaluator import ShellEvaluator
 from .state import SearchRecord, SearchResult, SearchState, Stop, WarmStart
 from .targets import give_up_limits, internal_tolerances
 from .workers import _attempt_in_worker, _batch_in_worker
@@ -54,7 +53,6 @@ class MergeSearch:
         self.params = params
         self.progress = progress
         self.tol = internal_tolerances(params)
-        self.mode = BevelMode(params.bevel_mode)
         self.opt = options or OptimizeOptions(
             algorithm="none",
             lm_iterations=15,
@@ -66,16 +64,14 @@ class MergeSearch:
             give_up_limits=give_up_limits(params, self.tol),
             give_up_schedule=self.give_up_schedule,
         )
-        self.ref_area = face_areas(mesh.face_points())
         self.candidates_per_set = candidates_per_set
-        self.local = local
-        self._param = None
-        self._targets = np.flatnonzero(~((mesh.tags == 2) & ~mesh.boundary_vertex_mask))
-        self._centroid_uv = None
         has_mirror = bool(sym.mirror_orbit.size and sym.mirror_orbit[0] >= 0)
         # Keep the shell mirror-symmetric: merges go in mirror pairs, and the
         # optimizer moves vertices only in the fully symmetric subspace.
         self.mirror = has_mirror if mirror_symmetric is None else (mirror_symmetric and has_mirror)
+        self.evaluator = ShellEvaluator(mesh, design, sym, params, self.tol, self.mirror, local)
+        self.mode = self.evaluator.mode
+        self.ref_area = self.evaluator.ref_area
         self.records: list[SearchRecord] = []
         self.workers = params.search_workers
         self._pool = None
@@ -101,138 +97,11 @@ class MergeSearch:
         del mid
 
     # ----------------------------------------------------------- plumbing
-    def assignment(self, label, orbit_perm) -> Assignment:
-        """Face-level assignment from set labels and correspondences of the orbits."""
-        s = self.sym
-        fo = s.face_orbit
-        labels = np.unique(label, return_inverse=True)[1]
-        k = int(labels.max()) + 1
-        # rep vertex r goes to face vertex (r + face_shift) % 4 under the orbit's rotation
-        perm = (orbit_perm[fo] + s.face_shift[:, None]) % 4
-        flip = perm[:, 1] == (perm[:, 0] - 1) % 4
-        return Assignment(labels[fo], perm, k, flip if flip.any() else None)
-
-    def measure_vertices(self, x: np.ndarray) -> tuple[VertexMetrics, tuple]:
-        """The metrics of ``x (n, 3)`` that no bevel changes (surface deviation,
-        planarity, the faces' orientation and area), before any solid is built,
-        and ``(distances, centroid feet, normals)`` for :meth:`measure`."""
-        mesh = self.mesh.with_vertices(x)
-        d = np.zeros(mesh.n_vertices)
-        T = self._targets
-        d[T] = np.linalg.norm(x[T] - self.design.foot_points(x[T], T), axis=1)
-        cen = x[mesh.faces].mean(axis=1)
-        foot, uv = self.design.surface.closest_points(cen, start=self._centroid_uv)
-        self._centroid_uv = uv
-        normals = self.design.surface.normals(uv)
-        vm = measure_vertices(mesh, d, normals, self.ref_area, self.params.tolerances)
-        return vm, (d, foot, normals)
-
-    def measure(
-        self,
-        x: np.ndarray,
-        a: Assignment,
-        slot_bevels: np.ndarray,
-        chord: bool = False,
-        vertex_part: tuple | None = None,
-    ) -> tuple[Metrics, MoldSet]:
-        """Metrics of a candidate result, on its solids (NumPy distances to the design
-        surface; the final figures are re-measured on the OCCT surface).  The chord
-        deviation has no tolerance and is only computed with ``chord``;
-        ``vertex_part``: the second value of :meth:`measure_vertices` for this ``x``."""
-        mesh = self.mesh.with_vertices(x)
-        ms = build_molds(mesh, x, a, slot_bevels, self.params.thickness_m, self.mode)
-        d, foot, normals = self.measure_vertices(x)[1] if vertex_part is None else vertex_part
-        cen = x[mesh.faces].mean(axis=1)
-        if chord:
-            e = mesh.edges
-            mid = 0.5 * (x[e[:, 0]] + x[e[:, 1]])
-            chord_d = np.r_[self.design.surface_distances(mid), np.linalg.norm(cen - foot, axis=1)]
-        else:
-            chord_d = np.full(1, np.nan)
-        m = measure(
-            mesh,
-            ms.elements.vertices,
-            a,
-            ms.molds,
-            d,
-            chord_d,
-            normals,
-            self.ref_area,
-            self.params.tolerances,
-            self.params.thickness_m,
-            outline_only=self.mode is BevelMode.EXACT,
-        )
-        return m, ms
-
-    def measure_unfolded(
-        self,
-        prob: CongruenceProblem,
-        x: np.ndarray,
-        a: Assignment,
-        slot_bevels: np.ndarray,
-        vertex_part: tuple | None = None,
-    ) -> tuple[Metrics, np.ndarray]:
-        """Metrics of ``x`` with ``slot_bevels``, and the bevels to keep.
-
-        Optimized bevels can drift along the null space of the facing sums (+d, -d
-        along chains of contacts) and fold small elements; then the minimax bevels
-        nearest the bisectors (same facing, fold-guarded) replace them if they fold
-        fewer solids.  ``vertex_part``: as for :meth:`measure`.
-        """
-        metrics, _ = self.measure(x, a, slot_bevels, vertex_part=vertex_part)
-        if metrics.folded_solids and self.mode is BevelMode.MOLD:
-            m_lp, b_lp = self.minimax_rescue(prob, x, a, vertex_part)
-            if m_lp is not None and m_lp.folded_solids < metrics.folded_solids:
-                return m_lp, b_lp
-        return metrics, slot_bevels
-
-    def _problem(
+    def problem(
         self, a: Assignment, st: SearchState, lab: np.ndarray, merged_sets=None
     ) -> CongruenceProblem:
-        """The optimization problem for assignment ``a`` (orbit labels ``lab``) from state ``st``.
-
-        ``merged_sets``: the sets just formed by merging; then the problem is
-        local: only the vertices of their faces and of the faces next to them
-        move, their mold features are free, every other set keeps its shape.
-        """
-        if self._param is None:
-            from ..optimize import optimization_free_mask
-            from ..symmetry import SymmetricParam
-
-            self._param = SymmetricParam(
-                self.sym, optimization_free_mask(self.mesh), proper_only=not self.mirror
-            )
-        # bevels of the old sets under the new labels (a merged set's entry is not
-        # used: its bevels are variables, started from the bisectors)
-        fixed = np.zeros((a.k, 4))
-        fixed[lab] = st.slot_bevels[st.orbit_label]
-        kw = {"fixed_bevels": fixed}
-        if merged_sets is not None and self.local:
-            faces = np.isin(a.labels, list(merged_sets))
-            ring = np.unique(np.r_[np.flatnonzero(faces), self.mesh.face_neighbors[faces].ravel()])
-            ring = ring[ring >= 0]
-            active = np.zeros(self.mesh.n_vertices, bool)
-            active[self.mesh.faces[ring].ravel()] = True
-            free = np.zeros(a.k, bool)
-            free[list(merged_sets)] = True
-            kw.update(active_vertices=active, free_sets=free)
-        else:
-            # one item per orbit of the rotations: the same problem for 1/g of the work
-            kw.update(by_orbits=True)
-        return CongruenceProblem(
-            self.mesh,
-            self.design,
-            self.sym,
-            a,
-            self.tol,
-            self.mode,
-            self.opt,
-            self.ref_area,
-            start=st.x,
-            mirror_symmetric=self.mirror,
-            param=self._param,
-            **kw,
-        )
+        """The evaluator's problem with this search's optimizer options."""
+        return self.evaluator.problem(a, st, lab, self.opt, merged_sets)
 
     def _record(
         self,
@@ -268,7 +137,7 @@ class MergeSearch:
         cached = self._set_shapes_of
         if cached is not None and cached[0] is st:
             return cached[1]
-        a = self.assignment(st.orbit_label, st.orbit_perm)
+        a = self.evaluator.assignment(st.orbit_label, st.orbit_perm)
         k = a.k
         first = np.zeros(k, np.int64)
         first[a.labels[::-1]] = np.arange(len(a.labels))[::-1]
@@ -416,9 +285,9 @@ class MergeSearch:
         self.attempts_read += 1
         t = time.perf_counter()
         lab, perm = self.merged_state(st, pairs)
-        a = self.assignment(lab, perm)
+        a = self.evaluator.assignment(lab, perm)
         merged = {int(lab[c[1]]) for c in pairs}
-        prob = self._problem(a, st, lab, None if thorough else merged)
+        prob = self.problem(a, st, lab, None if thorough else merged)
         if thorough:
             prob.opt = replace(
                 self.opt,
@@ -461,7 +330,7 @@ class MergeSearch:
         if res.returned_within:
             note += " (guarded: its point within the tolerances)"
         bevels = res.bevels
-        vm, vertex_part = self.measure_vertices(res.vertices)
+        vm, vertex_part = self.evaluator.measure_vertices(res.vertices)
         if vm.failing():
             # Fails a tolerance on the vertices alone (surface, planarity, or
             # degenerate faces), which no bevel changes: infeasible without
@@ -480,13 +349,15 @@ class MergeSearch:
             )
             return None, vm, (prob, res, a)
         try:
-            metrics, bevels = self.measure_unfolded(prob, res.vertices, a, bevels, vertex_part)
+            metrics, bevels = self.evaluator.measure_unfolded(
+                prob, res.vertices, a, bevels, vertex_part
+            )
         except np.linalg.LinAlgError:  # the failed geometry has degenerate elements
             metrics = None
-        ok = self.keeps(metrics, res.worst)
-        if not ok and metrics is not None and self._bevels_may_rescue(metrics, res.worst):
-            m_lp, b_lp = self.minimax_rescue(prob, res.vertices, a, vertex_part)
-            if m_lp is not None and self.keeps(m_lp, res.worst):
+        ok = ShellEvaluator.keeps(metrics, res.worst)
+        if not ok and metrics is not None and self.evaluator.bevels_may_rescue(metrics, res.worst):
+            m_lp, b_lp = self.evaluator.minimax_rescue(prob, res.vertices, a, vertex_part)
+            if m_lp is not None and ShellEvaluator.keeps(m_lp, res.worst):
                 metrics, bevels, ok = m_lp, b_lp, True
                 note += " (minimax bevels)"
         if metrics is None:
@@ -517,48 +388,6 @@ class MergeSearch:
         if ok:
             return SearchState(lab, perm, res.vertices, bevels), metrics, (prob, res, a)
         return None, metrics, (prob, res, a)
-
-    def _bevels_may_rescue(self, metrics: Metrics, worst: dict[str, float]) -> bool:
-        """Whether facing is the only thing a result misses, so that better bevels
-        alone could make it a result (mold bevels: the bevels move no vertex)."""
-        return (
-            self.mode is BevelMode.MOLD
-            and metrics.failing() == ["facing_deviation_rad"]
-            and worst.get("area", 0.0) <= 1.0
-        )
-
-    def minimax_rescue(
-        self,
-        prob: CongruenceProblem,
-        x: np.ndarray,
-        a: Assignment,
-        vertex_part: tuple | None = None,
-    ) -> tuple[Metrics | None, np.ndarray | None]:
-        """Metrics of ``x`` with the bevels that minimise its largest facing deviation,
-        and those bevels: the minimax LP (:func:`fabshell.optimize.minimax_bevels`,
-        fold-guarded, nearest the bisectors), ~0.1 s at N = 768.
-
-        The fallback for bevels that fold solids (:meth:`measure_unfolded`) and for
-        results that miss only facing: the least squares weigh every contact's
-        facing residual in a sum, so a point whose geometry admits bevels within
-        the facing tolerance can end just above it.  ``(None, None)`` when the LP
-        fails.  ``vertex_part``: as for :meth:`measure`.
-        """
-        b_lp, _ = minimax_bevels(prob, x, self.params.thickness_m)
-        if b_lp is None:
-            return None, None
-        m_lp, _ = self.measure(x, a, b_lp, vertex_part=vertex_part)
-        return m_lp, b_lp
-
-    @staticmethod
-    def keeps(metrics: Metrics | VertexMetrics | None, worst: dict[str, float]) -> bool:
-        """Whether an attempt's result is kept: on the independent measure of its
-        element vertices against the reported tolerances (SPEC §7), not on the
-        optimizer's internal targets (``worst``, scaled violations), which lie
-        inside those tolerances, so a point that misses a margin but meets every
-        tolerance is a result.  The collapse guard ("area": each face keeps
-        ``min_area_ratio`` of its area) has no reported tolerance and must hold."""
-        return isinstance(metrics, Metrics) and metrics.feasible and worst.get("area", 0.0) <= 1.0
 
     def implicated(
         self, st: SearchState, prob: CongruenceProblem, res, a: Assignment, pairs
@@ -616,7 +445,7 @@ class MergeSearch:
         rep = s.orbit_rep
         lab = labels[rep]
         perm = (w.perm[rep] - s.face_shift[rep][:, None]) % 4
-        a = self.assignment(lab, perm)
+        a = self.evaluator.assignment(lab, perm)
         bad = np.flatnonzero((a.labels != labels) | np.any(a.perm != w.perm, axis=1))
         if bad.size:
             raise refuse(
@@ -630,13 +459,13 @@ class MergeSearch:
         n = self.sym.n_orbits
         lab = np.arange(n)
         perm = np.tile(np.arange(4), (n, 1))
-        a = self.assignment(lab, perm)
+        a = self.evaluator.assignment(lab, perm)
         st0 = SearchState(lab, perm, self.mesh.vertices.copy(), np.zeros((n, 4)))
-        prob = self._problem(a, st0, lab)
+        prob = self.problem(a, st0, lab)
         z = prob.initial_z()
         bevels = prob.slot_bevels(z).copy()  # the bisectors: facing 0 on exact orbits
         if self.mode is BevelMode.MOLD:
-            m0, _ = self.measure(self.mesh.vertices, a, bevels)
+            m0, _ = self.evaluator.measure(self.mesh.vertices, a, bevels)
             if m0.folded_solids:  # a short edge between inward-leaning sides folds a top
                 b_lp, _ = minimax_bevels(prob, self.mesh.vertices, self.params.thickness_m)
                 if b_lp is not None:
@@ -670,8 +499,8 @@ class MergeSearch:
         self.attempts_read = 0
         st = self.initial_state()
         t = time.perf_counter()
-        a0 = self.assignment(st.orbit_label, st.orbit_perm)
-        m0, _ = self.measure(st.x, a0, st.slot_bevels)
+        a0 = self.evaluator.assignment(st.orbit_label, st.orbit_perm)
+        m0, _ = self.evaluator.measure(st.x, a0, st.slot_bevels)
         self._record(st.k, m0.feasible, m0, time.perf_counter() - t, 0, "symmetry orbits")
         call(self.progress, f"k search: {st.k} symmetry orbits, feasible={m0.feasible}")
         if not m0.feasible:  # cannot happen for an exactly symmetric mesh; try to repair
@@ -682,8 +511,8 @@ class MergeSearch:
         if start is not None:
             t = time.perf_counter()
             ws = self.state_from_warm_start(start)
-            aw = self.assignment(ws.orbit_label, ws.orbit_perm)
-            mw, _ = self.measure(ws.x, aw, ws.slot_bevels)
+            aw = self.evaluator.assignment(ws.orbit_label, ws.orbit_perm)
+            mw, _ = self.evaluator.measure(ws.x, aw, ws.slot_bevels)
             note = f"warm start from {start.source}"
             if not mw.feasible:
                 note += f" (fails: {', '.join(mw.failing())}; merging from the orbits only)"
@@ -762,8 +591,8 @@ class MergeSearch:
             if every_pair
             else f"each set with its {self.reach} nearest sets in shape"
         )
-        a = self.assignment(st.orbit_label, st.orbit_perm)
-        metrics, ms = self.measure(st.x, a, st.slot_bevels, chord=True)
+        a = self.evaluator.assignment(st.orbit_label, st.orbit_perm)
+        metrics, ms = self.evaluator.measure(st.x, a, st.slot_bevels, chord=True)
         # seconds since the search began at which the final geometry's pass was
         # complete, per reach (the first: the time the search established k_min)
         passes = self.pass_complete if self.pass_complete_k == st.k else {}
@@ -1375,7 +1204,7 @@ class MergeSearch:
             workers.WORKER_SEARCH = self
             self._fork_starts = (
                 {key: dict(c) for key, c in self.design._cache.items()},
-                self._centroid_uv,
+                self.evaluator.centroid_uv,
             )
             self._pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("fork"))
         return self._pool
@@ -1390,7 +1219,7 @@ class MergeSearch:
         cache, centroid_uv = self._fork_starts
         self.design._cache.clear()
         self.design._cache.update({key: dict(c) for key, c in cache.items()})
-        self._centroid_uv = centroid_uv
+        self.evaluator.centroid_uv = centroid_uv
 
     def _try_groups(self, st: SearchState, groups: list, note: str):
         """Merge ``groups`` (each a pair and its mirror image); on failure drop the groups

@@ -1,0 +1,238 @@
+"""The shell evaluator: what a search state's shell is (its assignment, its
+optimization problem) and how it measures (SPEC section 7), for the search,
+the pipeline's final polish and the benchmarks."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..clustering import Assignment
+from ..elements import BevelMode
+from ..geometry import face_areas
+from ..mesh import QuadMesh
+from ..metrics import Metrics, VertexMetrics, measure, measure_vertices
+from ..molds import MoldSet, build_molds
+from ..optimize import CongruenceProblem, InternalTolerances, OptimizeOptions, minimax_bevels
+from ..params import RunParameters
+from ..surface import DesignSurface
+from ..symmetry import Symmetry
+from .state import SearchState
+
+
+class ShellEvaluator:
+    """Assignments, optimization problems and measures of one planarized, exactly
+    symmetric shell on its design surface.
+
+    ``tol``: the optimizer's internal targets (:func:`~fabshell.search.internal_tolerances`);
+    ``mirror``: merges keep the shell mirror-symmetric (the problem moves vertices
+    only in the fully symmetric subspace); ``local``: a merge's problem moves only
+    the vertices of the merged sets' faces and their neighbours.
+
+    ``centroid_uv`` is the closest-point queries' last answer, their next warm
+    start: an attempt's last bits depend on it (see
+    :meth:`MergeSearch.restore_projection_starts`)."""
+
+    def __init__(
+        self,
+        mesh: QuadMesh,
+        design: DesignSurface,
+        sym: Symmetry,
+        params: RunParameters,
+        tol: InternalTolerances,
+        mirror: bool,
+        local: bool = False,
+    ):
+        self.mesh = mesh
+        self.design = design
+        self.sym = sym
+        self.params = params
+        self.tol = tol
+        self.mode = BevelMode(params.bevel_mode)
+        self.mirror = mirror
+        self.local = local
+        self.ref_area = face_areas(mesh.face_points())
+        # the vertices measured against the surface: all but the interior supports
+        self._surface_vertices = np.flatnonzero(~((mesh.tags == 2) & ~mesh.boundary_vertex_mask))
+        self._symmetric_param = None
+        self.centroid_uv = None
+
+    def assignment(self, label, orbit_perm) -> Assignment:
+        """Face-level assignment from set labels and correspondences of the orbits."""
+        s = self.sym
+        fo = s.face_orbit
+        labels = np.unique(label, return_inverse=True)[1]
+        k = int(labels.max()) + 1
+        # rep vertex r goes to face vertex (r + face_shift) % 4 under the orbit's rotation
+        perm = (orbit_perm[fo] + s.face_shift[:, None]) % 4
+        flip = perm[:, 1] == (perm[:, 0] - 1) % 4
+        return Assignment(labels[fo], perm, k, flip if flip.any() else None)
+
+    def measure_vertices(self, x: np.ndarray) -> tuple[VertexMetrics, tuple]:
+        """The metrics of ``x (n, 3)`` that no bevel changes (surface deviation,
+        planarity, the faces' orientation and area), before any solid is built,
+        and ``(distances, centroid feet, normals)`` for :meth:`measure`."""
+        mesh = self.mesh.with_vertices(x)
+        d = np.zeros(mesh.n_vertices)
+        T = self._surface_vertices
+        d[T] = np.linalg.norm(x[T] - self.design.foot_points(x[T], T), axis=1)
+        cen = x[mesh.faces].mean(axis=1)
+        foot, uv = self.design.surface.closest_points(cen, start=self.centroid_uv)
+        self.centroid_uv = uv
+        normals = self.design.surface.normals(uv)
+        vm = measure_vertices(mesh, d, normals, self.ref_area, self.params.tolerances)
+        return vm, (d, foot, normals)
+
+    def measure(
+        self,
+        x: np.ndarray,
+        a: Assignment,
+        slot_bevels: np.ndarray,
+        chord: bool = False,
+        vertex_part: tuple | None = None,
+    ) -> tuple[Metrics, MoldSet]:
+        """Metrics of a candidate result, on its solids (NumPy distances to the design
+        surface; the final figures are re-measured on the OCCT surface).  The chord
+        deviation has no tolerance and is only computed with ``chord``;
+        ``vertex_part``: the second value of :meth:`measure_vertices` for this ``x``."""
+        mesh = self.mesh.with_vertices(x)
+        ms = build_molds(mesh, x, a, slot_bevels, self.params.thickness_m, self.mode)
+        d, foot, normals = self.measure_vertices(x)[1] if vertex_part is None else vertex_part
+        cen = x[mesh.faces].mean(axis=1)
+        if chord:
+            e = mesh.edges
+            mid = 0.5 * (x[e[:, 0]] + x[e[:, 1]])
+            chord_d = np.r_[self.design.surface_distances(mid), np.linalg.norm(cen - foot, axis=1)]
+        else:
+            chord_d = np.full(1, np.nan)
+        m = measure(
+            mesh,
+            ms.elements.vertices,
+            a,
+            ms.molds,
+            d,
+            chord_d,
+            normals,
+            self.ref_area,
+            self.params.tolerances,
+            self.params.thickness_m,
+            outline_only=self.mode is BevelMode.EXACT,
+        )
+        return m, ms
+
+    def measure_unfolded(
+        self,
+        prob: CongruenceProblem,
+        x: np.ndarray,
+        a: Assignment,
+        slot_bevels: np.ndarray,
+        vertex_part: tuple | None = None,
+    ) -> tuple[Metrics, np.ndarray]:
+        """Metrics of ``x`` with ``slot_bevels``, and the bevels to keep.
+
+        Optimized bevels can drift along the null space of the facing sums (+d, -d
+        along chains of contacts) and fold small elements; then the minimax bevels
+        nearest the bisectors (same facing, fold-guarded) replace them if they fold
+        fewer solids.  ``vertex_part``: as for :meth:`measure`.
+        """
+        metrics, _ = self.measure(x, a, slot_bevels, vertex_part=vertex_part)
+        if metrics.folded_solids and self.mode is BevelMode.MOLD:
+            m_lp, b_lp = self.minimax_rescue(prob, x, a, vertex_part)
+            if m_lp is not None and m_lp.folded_solids < metrics.folded_solids:
+                return m_lp, b_lp
+        return metrics, slot_bevels
+
+    def problem(
+        self,
+        a: Assignment,
+        st: SearchState,
+        lab: np.ndarray,
+        options: OptimizeOptions,
+        merged_sets=None,
+    ) -> CongruenceProblem:
+        """The optimization problem for assignment ``a`` (orbit labels ``lab``) from
+        state ``st``, with the optimizer ``options``.
+
+        ``merged_sets``: the sets just formed by merging; then the problem is
+        local: only the vertices of their faces and of the faces next to them
+        move, their mold features are free, every other set keeps its shape.
+        """
+        if self._symmetric_param is None:
+            from ..optimize import optimization_free_mask
+            from ..symmetry import SymmetricParam
+
+            self._symmetric_param = SymmetricParam(
+                self.sym, optimization_free_mask(self.mesh), proper_only=not self.mirror
+            )
+        # bevels of the old sets under the new labels (a merged set's entry is not
+        # used: its bevels are variables, started from the bisectors)
+        fixed = np.zeros((a.k, 4))
+        fixed[lab] = st.slot_bevels[st.orbit_label]
+        kw = {"fixed_bevels": fixed}
+        if merged_sets is not None and self.local:
+            faces = np.isin(a.labels, list(merged_sets))
+            ring = np.unique(np.r_[np.flatnonzero(faces), self.mesh.face_neighbors[faces].ravel()])
+            ring = ring[ring >= 0]
+            active = np.zeros(self.mesh.n_vertices, bool)
+            active[self.mesh.faces[ring].ravel()] = True
+            free = np.zeros(a.k, bool)
+            free[list(merged_sets)] = True
+            kw.update(active_vertices=active, free_sets=free)
+        else:
+            # one item per orbit of the rotations: the same problem for 1/g of the work
+            kw.update(by_orbits=True)
+        return CongruenceProblem(
+            self.mesh,
+            self.design,
+            self.sym,
+            a,
+            self.tol,
+            self.mode,
+            options,
+            self.ref_area,
+            start=st.x,
+            mirror_symmetric=self.mirror,
+            param=self._symmetric_param,
+            **kw,
+        )
+
+    def bevels_may_rescue(self, metrics: Metrics, worst: dict[str, float]) -> bool:
+        """Whether facing is the only thing a result misses, so that better bevels
+        alone could make it a result (mold bevels: the bevels move no vertex)."""
+        return (
+            self.mode is BevelMode.MOLD
+            and metrics.failing() == ["facing_deviation_rad"]
+            and worst.get("area", 0.0) <= 1.0
+        )
+
+    def minimax_rescue(
+        self,
+        prob: CongruenceProblem,
+        x: np.ndarray,
+        a: Assignment,
+        vertex_part: tuple | None = None,
+    ) -> tuple[Metrics | None, np.ndarray | None]:
+        """Metrics of ``x`` with the bevels that minimise its largest facing deviation,
+        and those bevels: the minimax LP (:func:`fabshell.optimize.minimax_bevels`,
+        fold-guarded, nearest the bisectors), ~0.1 s at N = 768.
+
+        The fallback for bevels that fold solids (:meth:`measure_unfolded`) and for
+        results that miss only facing: the least squares weigh every contact's
+        facing residual in a sum, so a point whose geometry admits bevels within
+        the facing tolerance can end just above it.  ``(None, None)`` when the LP
+        fails.  ``vertex_part``: as for :meth:`measure`.
+        """
+        b_lp, _ = minimax_bevels(prob, x, self.params.thickness_m)
+        if b_lp is None:
+            return None, None
+        m_lp, _ = self.measure(x, a, b_lp, vertex_part=vertex_part)
+        return m_lp, b_lp
+
+    @staticmethod
+    def keeps(metrics: Metrics | VertexMetrics | None, worst: dict[str, float]) -> bool:
+        """Whether an attempt's result is kept: on the independent measure of its
+        element vertices against the reported tolerances (SPEC §7), not on the
+        optimizer's internal targets (``worst``, scaled violations), which lie
+        inside those tolerances, so a point that misses a margin but meets every
+        tolerance is a result.  The collapse guard ("area": each face keeps
+        ``min_area_ratio`` of its area) has no reported tolerance and must hold."""
+        return isinstance(metrics, Metrics) and metrics.feasible and worst.get("area", 0.0) <= 1.0
