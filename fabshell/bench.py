@@ -296,7 +296,7 @@ def export_one(name: str) -> dict:
     import shutil
 
     from .export import write_brep
-    from .inspect import inspect_package
+    from .inspection import inspect_package
     from .manifest import load_manifest
     from .outputs import write_json
 

@@ -96,7 +96,7 @@ def write_plan(row: PlanRun, folder: Path) -> Path:
 def run_plan(row: PlanRun, folder: Path, max_seconds: float = 20.0, rise_m: float = 2.0) -> dict:
     """Run one row through the CLI and inspect its package; the figures of the table."""
     from .cli import main
-    from .inspect import inspect_package
+    from .inspection import inspect_package
 
     folder.mkdir(parents=True, exist_ok=True)
     obj = write_plan(row, folder)

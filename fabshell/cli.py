@@ -502,7 +502,7 @@ def cmd_export(args) -> int:
 
 def cmd_inspect(args) -> int:
     from .errors import InspectionError
-    from .inspect import inspect_package
+    from .inspection import inspect_package
     from .progress import Progress
 
     progress = Progress(enabled=False if args.quiet else None)

@@ -9,7 +9,7 @@ map onto the same fields.
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, fields
 
 from .elements import BevelMode
 from .errors import InputError
@@ -162,12 +162,9 @@ class RunParameters:
     workers: int = 0
     search_paths: int = 1
     guarded_merges: bool = False
-    extra: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self):
         for f in fields(self):
-            if f.name == "extra":
-                continue
             value = getattr(self, f.name)
             default, lo, hi, unit, _ = PARAMETERS[f.name]
             if f.name == "bevel_mode":
@@ -232,7 +229,6 @@ class RunParameters:
 
     def to_dict(self) -> dict:
         d = asdict(self)
-        d.pop("extra")
         d["bevel_mode"] = self.bevel_mode.value
         return d
 

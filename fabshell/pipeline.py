@@ -21,6 +21,12 @@ from .mesh import QuadMesh
 from .planarize import PlanarizeResult, planarize
 from .progress import call
 
+# The final polish: nlopt's MMA on the fabricator's objective F_t under the
+# tolerances as constraints, from the search's answer, at most this many
+# evaluations (docs/optimizer.md); kept only when it still meets every tolerance.
+POLISH_ALGORITHM = "LD_MMA"
+POLISH_EVALUATIONS = 150
+
 
 @dataclass(frozen=True)
 class FormFindStage:
@@ -246,9 +252,9 @@ def run_shell(
     prob = search.problem(a, st, st.orbit_label)
     prob.opt = replace(
         search.opt,
-        algorithm=params.extra.get("nlopt_algorithm", "LD_MMA"),
+        algorithm=POLISH_ALGORITHM,
         polish=True,
-        max_evaluations=int(params.extra.get("polish_evaluations", 150)),
+        max_evaluations=POLISH_EVALUATIONS,
         lsq_rounds=1,
         lm_iterations=1,
         give_up_schedule=(),

@@ -140,7 +140,7 @@ def test_bom(c2_48_package):
 
 
 def test_iges_keeps_solids(c2_48_package):
-    from fabshell.inspect import _read_iges_solids
+    from fabshell.inspection import _read_iges_solids
 
     _, out, m = c2_48_package
     n, valid, vol = _read_iges_solids(out / "assembly.igs")
