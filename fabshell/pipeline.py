@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -20,6 +21,14 @@ from .inputs import ShellInput
 from .mesh import QuadMesh
 from .planarize import PlanarizeResult, planarize
 from .progress import call
+
+if TYPE_CHECKING:  # types only: these modules load when a run needs them
+    from .metrics import Metrics
+    from .molds import MoldSet
+    from .params import RunParameters
+    from .search import SearchResult
+    from .surface import DesignSurface
+    from .symmetry import Symmetry
 
 # The final polish: nlopt's MMA on the fabricator's objective F_t under the
 # tolerances as constraints, from the search's answer, at most this many
@@ -122,15 +131,15 @@ class RunResult:
     """
 
     shell: ShellInput
-    params: object
+    params: RunParameters
     stage: FormFindStage | None
     planar: QuadMesh
-    symmetry: object
-    design: object
-    search: object
+    symmetry: Symmetry
+    design: DesignSurface
+    search: SearchResult
     optimized: QuadMesh
-    molds: object
-    metrics: object
+    molds: MoldSet
+    metrics: Metrics
     polish: dict
     surface_fit_occ_m: float
     timings_s: dict
@@ -156,6 +165,7 @@ def run_shell(
     """
     from dataclasses import replace
 
+    from .elements import BevelMode
     from .errors import FormError, format_ids
     from .formcheck import folded_in_plan, form_kept
     from .metrics import MIN_EDGE_RATIO, measure, vertex_gap_ratios
@@ -273,7 +283,7 @@ def run_shell(
         if accepted:
             x, bevels = res.vertices, b_new
     # the best bevels for the final geometry (largest facing deviation minimised)
-    if search.mode.value == "mold":
+    if search.mode is BevelMode.MOLD:
         b_lp, dev = minimax_bevels(prob, x, params.thickness_m)
         m_old, _ = search.evaluator.measure(x, a, bevels)
         if b_lp is not None and dev <= m_old.facing_deviation_rad.value:
@@ -305,7 +315,7 @@ def run_shell(
         search.ref_area,
         params.tolerances,
         params.thickness_m,
-        outline_only=search.mode.value == "exact",
+        outline_only=search.mode is BevelMode.EXACT,
     )
     timings["measure"] = time.perf_counter() - t
     kept = form_kept(relaxed, optimized, params.tol_form_kept, below_ok)

@@ -159,3 +159,17 @@ def test_run_bad_options_write_nothing(tmp_path, capsys):
     code = main(["run", "c2-48", "--out", str(out), "--allow-flip"])
     err = capsys.readouterr().err
     assert code == 2 and "prism" in err and not out.exists()
+
+
+def test_importing_the_pipeline_loads_neither_occt_nor_nlopt():
+    """``import fabshell.pipeline`` (and ``import fabshell``) stays light: OpenCascade,
+    build123d and nlopt load only when a run needs them."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, fabshell, fabshell.pipeline, fabshell.search; "
+        "print(sorted(m for m in ('OCP', 'build123d', 'nlopt') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout
