@@ -9,3 +9,24 @@ alone knows their order.  ``import fabshell`` is light: the heavy pieces
 """
 
 __version__ = "0.1.0"
+
+__all__ = ["run", "write_package", "RunResult", "RunParameters", "InputError", "FormError"]
+
+_LAZY = {
+    "run": ("api", "run"),
+    "write_package": ("package", "write_package"),
+    "RunResult": ("pipeline", "RunResult"),
+    "RunParameters": ("params", "RunParameters"),
+    "InputError": ("errors", "InputError"),
+    "FormError": ("errors", "FormError"),
+}
+
+
+def __getattr__(name: str):
+    """The public API, imported on first use (``import fabshell`` stays light)."""
+    if name in _LAZY:
+        from importlib import import_module
+
+        module, attr = _LAZY[name]
+        return getattr(import_module(f".{module}", __name__), attr)
+    raise AttributeError(f"module 'fabshell' has no attribute {name!r}")

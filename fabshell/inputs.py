@@ -103,15 +103,79 @@ def load_mesh_file(
     ``"auto"``: :data:`AUTO_RELEASE_EDGES`, the first that keeps at least
     :data:`AUTO_RELEASE_KEEP` of the supports.
     """
-    from .formcheck import release_corners as release
-    from .hygiene import repair
-
     path = Path(path)
     if not path.is_file():
         raise InputError(f"mesh file {path} does not exist")
     obj = read_obj(path)
-    v = obj.vertices.copy()
-    faces = obj.faces
+    sidecar = None
+    if not supports and tags_path(path).is_file():
+        sidecar = tags_path(path)
+    elif not supports:
+        raise InputError(
+            f"{path}: no supports given; use --supports boundary, --supports FILE.json, "
+            "or another rule (see fabshell formfind --help)"
+        )
+    return _shell_from_arrays(
+        obj.vertices.copy(),
+        obj.faces,
+        supports,
+        level,
+        formfound,
+        release_corners,
+        name=path.stem,
+        where=str(path),
+        sidecar=sidecar,
+    )
+
+
+def load_mesh_arrays(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    supports: list[str] | str,
+    level: int = 0,
+    formfound: bool = False,
+    release_corners: int | str = 0,
+    name: str = "mesh",
+) -> ShellInput:
+    """A user's quad mesh from arrays: ``vertices (n, 3)`` metres (or ``(n, 2)``, a
+    plan), ``faces (f, 4)`` 0-based vertex indices; otherwise as
+    :func:`load_mesh_file` (``supports`` required; ids in rules index ``vertices``)."""
+    v = np.asarray(vertices, float)
+    if v.ndim == 2 and v.shape[1] == 2:
+        v = np.column_stack([v, np.zeros(len(v))])
+    f = np.asarray(faces)
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise InputError(f"vertices must be an (n, 3) or (n, 2) array, got shape {v.shape}")
+    if f.ndim != 2 or f.shape[1] != 4 or not np.issubdtype(f.dtype, np.integer):
+        raise InputError(
+            f"faces must be an (f, 4) array of vertex indices, got {f.dtype} {f.shape}"
+        )
+    if not supports:
+        raise InputError("no supports given; e.g. supports=['boundary']")
+    if isinstance(supports, str):
+        supports = [supports]
+    return _shell_from_arrays(
+        v.copy(), f.astype(np.int64), supports, level, formfound, release_corners, name, name
+    )
+
+
+def _shell_from_arrays(
+    v: np.ndarray,
+    faces: np.ndarray,
+    supports: list[str] | None,
+    level: int,
+    formfound: bool,
+    release_corners: int | str,
+    name: str,
+    where: str,
+    sidecar: Path | None = None,
+) -> ShellInput:
+    """:func:`load_mesh_file` and :func:`load_mesh_arrays` after reading: repair,
+    check, tag and subdivide.  ``where`` names the input in messages; ``sidecar``:
+    a tags file whose support ids stand in for ``supports``."""
+    from .formcheck import release_corners as release
+    from .hygiene import repair
+
     if level < 0:
         raise InputError(f"--level must be >= 0, got {level}")
     if release_corners != "auto" and (
@@ -126,7 +190,7 @@ def load_mesh_file(
     if bad.size:
         from .errors import format_ids
 
-        raise InputError(f"{path}: vertices {format_ids(bad)} have NaN or infinite coordinates")
+        raise InputError(f"{where}: vertices {format_ids(bad)} have NaN or infinite coordinates")
     size = float(np.max(np.ptp(v, axis=0))) if len(v) else 0.0
     v, faces, repairs = repair(v, faces, 1e-6 * max(size, 1e-300))
     z_offset = 0.0
@@ -134,7 +198,7 @@ def load_mesh_file(
         zr = float(np.ptp(v[:, 2])) if len(v) else 0.0
         if zr > 1e-9 * max(size, 1.0):
             raise InputError(
-                f"{path}: the mesh is not a plan (z varies by {zr:.4g} m); give a flat plan, "
+                f"{where}: the mesh is not a plan (z varies by {zr:.4g} m); give a flat plan, "
                 "or use --formfound for a mesh that was form-found elsewhere"
             )
         z_offset = float(v[0, 2]) if len(v) else 0.0
@@ -153,21 +217,16 @@ def load_mesh_file(
     if supports:
         mask = support_mask(mesh, supports, repairs.vertex_map)
         rule = list(supports)
-    elif tags_path(path).is_file():
-        ids = read_vertex_ids(tags_path(path), "support")
+    else:
+        ids = read_vertex_ids(sidecar, "support")
         if ids.size and ids.max() >= len(repairs.vertex_map):
             raise InputError(
-                f"{tags_path(path)}: support ids exceed the file's {len(repairs.vertex_map)} vertices"
+                f"{sidecar}: support ids exceed the file's {len(repairs.vertex_map)} vertices"
             )
         mask = np.zeros(mesh.n_vertices, bool)
         ids = repairs.vertex_map[ids]
         mask[ids[ids >= 0]] = True
-        rule = [str(tags_path(path))]
-    else:
-        raise InputError(
-            f"{path}: no supports given; use --supports boundary, --supports FILE.json, "
-            "or another rule (see fabshell formfind --help)"
-        )
+        rule = [str(sidecar)]
     base = mesh.with_tags(tags_from_supports(mesh, mask))
     released: list[int] = []
     if release_corners:
@@ -183,17 +242,17 @@ def load_mesh_file(
         released = np.flatnonzero(mask & ~kept).tolist()
         if not kept.any():
             raise InputError(
-                f"--release-corners {release_corners} releases every support of {path.name}; "
+                f"--release-corners {release_corners} releases every support of {name}; "
                 "give fewer edges (--release-corners 1) or other supports"
             )
         base = mesh.with_tags(tags_from_supports(mesh, kept))
     mesh = subdivide(base, level)
     return ShellInput(
         mesh,
-        path.stem,
+        name,
         None,
         {
-            "mesh_file": str(path),
+            "mesh_file": where,
             "supports": rule,
             "level": level,
             "plan_z_offset_m": z_offset,

@@ -47,10 +47,12 @@ def write_package(
     report: bool = True,
     effective: dict | None = None,
 ) -> dict:
-    """Write every file of the package of run result ``r`` into ``folder``; returns the manifest.
+    """Write every file of the package of run result ``r`` into ``folder`` (created
+    if need be, with its parents); returns the manifest.
 
     ``effective``: the design file of the run (recorded so that it can be re-run exactly)."""
     folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
     manifest = build_manifest(r)
     if effective is not None:
         manifest["effective_config"] = effective
