@@ -63,91 +63,33 @@ def _add_input_args(p: argparse.ArgumentParser) -> None:
 
 
 def _add_run_args(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("elements and tolerances (defaults: SPEC section 7)")
-    g.add_argument(
-        "--thickness",
-        type=float,
-        metavar="M",
-        dest="thickness_m",
-        help="element thickness, m (0.10)",
-    )
-    g.add_argument(
-        "--bevel", choices=["mold", "prism", "exact"], dest="bevel_mode", help="bevel mode (mold)"
-    )
-    g.add_argument(
-        "--tol-congruence-mm", type=float, help="congruence of solids to their mold, mm (1.0)"
-    )
-    g.add_argument("--tol-planar-mm", type=float, help="planarity of faces, mm (0.5)")
-    g.add_argument(
-        "--tol-surface-m", type=float, help="distance of vertices to the design surface, m (0.05)"
-    )
-    g.add_argument("--tol-facing-rad", type=float, help="facing deviation of contacts, rad (0.035)")
-    g.add_argument("--tol-volume-spread", type=float, help="the paper's similarity error (0.005)")
-    g.add_argument(
-        "--criteria",
-        choices=["fabshell", "paper"],
-        help="fabshell: every tolerance (default); paper: only volume spread, facing and surface",
-    )
-    g.add_argument("--seed", type=int, help="seed of the clustering (0)")
-    g.add_argument(
-        "--no-fairing",
-        dest="fairing",
-        action="store_false",
-        default=None,
-        help="keep the form-found shell even when its faces tilt over 0.35 rad from the "
-        "design surface (default: fair it)",
-    )
-    g.add_argument(
-        "--tol-form-kept",
-        type=float,
-        metavar="FRACTION",
-        help="largest vertex move from the form-found shell, and the rise lost, as a fraction "
-        "of the form-found rise (0.25)",
-    )
-    g.add_argument(
-        "--allow-below-ground",
-        action="store_true",
-        default=None,
-        help="accept a planar shell with vertices below the ground the supports stand on",
-    )
-    g.add_argument(
-        "--allow-flip",
-        action="store_true",
-        default=None,
-        help="mirror images may share a mold (prism only)",
-    )
-    g.add_argument(
-        "--density", type=float, dest="density_kg_m3", metavar="KG_M3", help="for the BOM (2400)"
-    )
-    g.add_argument("--max-seconds", type=float, help="time budget of the k search, s (120)")
-    g.add_argument(
-        "--max-attempts",
-        type=int,
-        metavar="N",
-        help="attempt budget of the k search: stop after N optimized merge attempts, the same "
-        "answer on any machine (0 = no limit; default 0; --max-seconds still applies)",
-    )
-    g.add_argument(
-        "--workers",
-        type=int,
-        help="processes trying merges side by side (0 = one per core, at most 8; default 0)",
-    )
-    g.add_argument(
-        "--paths",
-        type=int,
-        dest="search_paths",
-        metavar="N",
-        help="paths of the k search: after the first, N - 1 more merge again from the "
-        "orbits in perturbed orders while the budget lasts; the smallest k is kept (1)",
-    )
-    g.add_argument(
-        "--guarded",
-        dest="guarded_merges",
-        action="store_true",
-        default=None,
-        help="single merges with the guarded least squares (often fewer sets, sometimes "
-        "more: docs/optimizer.md); with --paths every second path takes the other one",
-    )
+    """The options of every run parameter, from :data:`fabshell.params.PARAMETERS`
+    (each a design-file key of the same name)."""
+    from .params import PARAMETERS
+
+    g = p.add_argument_group("parameters (docs/parameters.md; defaults: SPEC section 7)")
+    for key, par in PARAMETERS.items():
+        if par.flag is None:
+            continue
+        if isinstance(par.default, bool):
+            off = par.flag.startswith("--no-")
+            g.add_argument(
+                par.flag,
+                dest=key,
+                action="store_false" if off else "store_true",
+                default=None,
+                help=f"{par.help} (default: {'on; this option turns it off' if off else 'off'})",
+            )
+            continue
+        unit = f" {par.unit}" if par.unit else ""
+        g.add_argument(
+            par.flag,
+            dest=key,
+            type=None if par.choices else type(par.default),
+            choices=par.choices,
+            metavar=par.metavar or (par.unit.upper().replace("/", "_") or None),
+            help=f"{par.help} (default {par.default}{unit})",
+        )
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -652,7 +594,7 @@ def parameter_table() -> str:
         for key, (default, help_) in _section_keys(section).items():
             unit = allowed = ""
             if key in PARAMETERS:
-                _, lo, hi, unit, _ = PARAMETERS[key]
+                lo, hi, unit = PARAMETERS[key][1:4]
                 if lo is not None:
                     allowed = f"{lo} to {hi}" if isinstance(hi, int) else f"{lo:g} to {hi:g}"
             allowed = allowed or {

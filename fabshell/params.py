@@ -10,9 +10,185 @@ from __future__ import annotations
 
 import os
 from dataclasses import asdict, dataclass, fields
+from typing import NamedTuple
 
 from .elements import BevelMode
 from .errors import InputError
+
+
+class Parameter(NamedTuple):
+    """One run parameter, written once: its default, allowed range (``low`` to
+    ``high``; None: not a number), unit and meaning, and its command-line option
+    (``flag``; ``choices`` and ``metavar`` for argparse).  :class:`RunParameters`'
+    defaults, the options of ``fabshell run``, the template of ``fabshell init``
+    and docs/parameters.md are all derived from :data:`PARAMETERS`."""
+
+    default: object
+    low: float | None
+    high: float | None
+    unit: str
+    help: str
+    flag: str | None = None
+    choices: tuple[str, ...] | None = None
+    metavar: str | None = None
+
+
+# Every run parameter (see :class:`Parameter`).
+PARAMETERS: dict[str, Parameter] = {
+    "fairing": Parameter(
+        True,
+        None,
+        None,
+        "",
+        "when planar faces tilt over 0.35 rad from the design surface, fair the form-found "
+        "shell and planarize again (false: keep the shell as form-found)",
+        "--no-fairing",
+    ),
+    "tol_form_kept": Parameter(
+        0.25,
+        0.0,
+        10.0,
+        "",
+        "form kept by the planar shell: its largest vertex move from the form-found shell, "
+        "and the rise it loses, each at most this fraction of the form-found rise",
+        "--tol-form-kept",
+        metavar="FRACTION",
+    ),
+    "allow_below_ground": Parameter(
+        False,
+        None,
+        None,
+        "",
+        "let planarization put vertices below the ground the supports stand on (false: such "
+        "a shell is refused)",
+        "--allow-below-ground",
+    ),
+    "thickness_m": Parameter(
+        0.10, 1e-3, 2.0, "m", "element thickness tau", "--thickness", metavar="M"
+    ),
+    "bevel_mode": Parameter(
+        "mold",
+        None,
+        None,
+        "",
+        "mold (one bevel per cluster edge slot), prism, exact",
+        "--bevel",
+        choices=("mold", "prism", "exact"),
+    ),
+    "tol_congruence_mm": Parameter(
+        1.0,
+        1e-3,
+        1000.0,
+        "mm",
+        "congruence of every solid vertex to its mold",
+        "--tol-congruence-mm",
+    ),
+    "tol_planar_mm": Parameter(
+        0.5,
+        1e-3,
+        100.0,
+        "mm",
+        "planarity (diagonal distance) of every face",
+        "--tol-planar-mm",
+    ),
+    "tol_surface_m": Parameter(
+        0.05,
+        1e-4,
+        10.0,
+        "m",
+        "distance of every vertex to the design surface",
+        "--tol-surface-m",
+    ),
+    "tol_facing_rad": Parameter(
+        0.035,
+        1e-4,
+        1.0,
+        "rad",
+        "half the angle between contacting side faces",
+        "--tol-facing-rad",
+    ),
+    "tol_volume_spread": Parameter(
+        0.005,
+        1e-6,
+        1.0,
+        "",
+        "the paper's similarity error (V_max - V_mean) / V_mean",
+        "--tol-volume-spread",
+    ),
+    "criteria": Parameter(
+        "fabshell",
+        None,
+        None,
+        "",
+        "fabshell (every tolerance) or paper (volume spread, facing, surface only)",
+        "--criteria",
+        choices=("fabshell", "paper"),
+    ),
+    "seed": Parameter(
+        0, 0, 2**31 - 1, "", "seed of the clustering (which face seeds first)", "--seed"
+    ),
+    "allow_flip": Parameter(
+        False,
+        None,
+        None,
+        "",
+        "let mirror-image faces share a mold (prism elements only)",
+        "--allow-flip",
+    ),
+    "w_similarity": Parameter(1.0, 0.0, 1e6, "", "omega_s, weight of F_s"),
+    "w_approximation": Parameter(0.5, 0.0, 1e6, "", "omega_a, weight of F_a"),
+    "w_facing": Parameter(1.0, 0.0, 1e6, "", "omega_f, weight of F_f"),
+    "density_kg_m3": Parameter(
+        2400.0,
+        1.0,
+        50000.0,
+        "kg/m3",
+        "material density for the bill of materials",
+        "--density",
+        metavar="KG_M3",
+    ),
+    "max_seconds": Parameter(120.0, 1.0, 1e6, "s", "time budget of the k search", "--max-seconds"),
+    "max_attempts": Parameter(
+        0,
+        0,
+        10**9,
+        "",
+        "attempt budget of the k search: it stops after reading this many optimized merge "
+        "attempts, a budget that does not depend on the machine's speed (0: no limit; "
+        "max_seconds still applies)",
+        "--max-attempts",
+        metavar="N",
+    ),
+    "workers": Parameter(
+        0,
+        0,
+        64,
+        "",
+        "processes trying merges side by side in the k search (0: one per core, at most 8)",
+        "--workers",
+    ),
+    "search_paths": Parameter(
+        1,
+        1,
+        64,
+        "",
+        "paths of the k search: after the first, each merges again from the orbits in a "
+        "perturbed order while the budget lasts; the smallest k is kept",
+        "--paths",
+        metavar="N",
+    ),
+    "guarded_merges": Parameter(
+        False,
+        None,
+        None,
+        "",
+        "optimize single merges with the guarded least squares (steep rows beyond the "
+        "surface, planarity and facing targets; its best point within the tolerances when the "
+        "last one misses them); "
+        "with several paths, every second path takes the other one",
+        "--guarded",
+    ),
+}
 
 
 @dataclass(frozen=True)
@@ -27,11 +203,11 @@ class Tolerances:
     ``volume_spread``: the paper's similarity error (dimensionless).
     """
 
-    congruence_mm: float | None = 1.0
-    planar_mm: float | None = 0.5
-    surface_m: float | None = 0.05
-    facing_rad: float | None = 0.035
-    volume_spread: float | None = 0.005
+    congruence_mm: float | None = PARAMETERS["tol_congruence_mm"].default
+    planar_mm: float | None = PARAMETERS["tol_planar_mm"].default
+    surface_m: float | None = PARAMETERS["tol_surface_m"].default
+    facing_rad: float | None = PARAMETERS["tol_facing_rad"].default
+    volume_spread: float | None = PARAMETERS["tol_volume_spread"].default
 
     @classmethod
     def paper(cls) -> Tolerances:
@@ -39,134 +215,37 @@ class Tolerances:
         return cls(congruence_mm=None, planar_mm=None)
 
 
-# (default, low, high, unit, help) for every run parameter; the template of
-# `fabshell init` and the validation share this table.
-PARAMETERS: dict[str, tuple] = {
-    "fairing": (
-        True,
-        None,
-        None,
-        "",
-        "when planar faces tilt over 0.35 rad from the design surface, fair the form-found "
-        "shell and planarize again (false: keep the shell as form-found)",
-    ),
-    "tol_form_kept": (
-        0.25,
-        0.0,
-        10.0,
-        "",
-        "form kept by the planar shell: its largest vertex move from the form-found shell, "
-        "and the rise it loses, each at most this fraction of the form-found rise",
-    ),
-    "allow_below_ground": (
-        False,
-        None,
-        None,
-        "",
-        "let planarization put vertices below the ground the supports stand on (false: such "
-        "a shell is refused)",
-    ),
-    "thickness_m": (0.10, 1e-3, 2.0, "m", "element thickness tau"),
-    "bevel_mode": ("mold", None, None, "", "mold (one bevel per cluster edge slot), prism, exact"),
-    "tol_congruence_mm": (1.0, 1e-3, 1000.0, "mm", "congruence of every solid vertex to its mold"),
-    "tol_planar_mm": (0.5, 1e-3, 100.0, "mm", "planarity (diagonal distance) of every face"),
-    "tol_surface_m": (0.05, 1e-4, 10.0, "m", "distance of every vertex to the design surface"),
-    "tol_facing_rad": (0.035, 1e-4, 1.0, "rad", "half the angle between contacting side faces"),
-    "tol_volume_spread": (
-        0.005,
-        1e-6,
-        1.0,
-        "",
-        "the paper's similarity error (V_max - V_mean) / V_mean",
-    ),
-    "criteria": (
-        "fabshell",
-        None,
-        None,
-        "",
-        "fabshell (every tolerance) or paper (volume spread, facing, surface only)",
-    ),
-    "seed": (0, 0, 2**31 - 1, "", "seed of the clustering (which face seeds first)"),
-    "allow_flip": (
-        False,
-        None,
-        None,
-        "",
-        "let mirror-image faces share a mold (prism elements only)",
-    ),
-    "w_similarity": (1.0, 0.0, 1e6, "", "omega_s, weight of F_s"),
-    "w_approximation": (0.5, 0.0, 1e6, "", "omega_a, weight of F_a"),
-    "w_facing": (1.0, 0.0, 1e6, "", "omega_f, weight of F_f"),
-    "density_kg_m3": (2400.0, 1.0, 50000.0, "kg/m3", "material density for the bill of materials"),
-    "max_seconds": (120.0, 1.0, 1e6, "s", "time budget of the k search"),
-    "max_attempts": (
-        0,
-        0,
-        10**9,
-        "",
-        "attempt budget of the k search: it stops after reading this many optimized merge "
-        "attempts, a budget that does not depend on the machine's speed (0: no limit; "
-        "max_seconds still applies)",
-    ),
-    "workers": (
-        0,
-        0,
-        64,
-        "",
-        "processes trying merges side by side in the k search (0: one per core, at most 8)",
-    ),
-    "search_paths": (
-        1,
-        1,
-        64,
-        "",
-        "paths of the k search: after the first, each merges again from the orbits in a "
-        "perturbed order while the budget lasts; the smallest k is kept",
-    ),
-    "guarded_merges": (
-        False,
-        None,
-        None,
-        "",
-        "optimize single merges with the guarded least squares (steep rows beyond the "
-        "surface, planarity and facing targets; its best point within the tolerances when the "
-        "last one misses them); "
-        "with several paths, every second path takes the other one",
-    ),
-}
-
-
 @dataclass(frozen=True)
 class RunParameters:
     """Everything ``fabshell run`` takes besides the input shell (see :data:`PARAMETERS`)."""
 
-    fairing: bool = True
-    tol_form_kept: float = 0.25
-    allow_below_ground: bool = False
-    thickness_m: float = 0.10
-    bevel_mode: BevelMode = BevelMode.MOLD
-    tol_congruence_mm: float = 1.0
-    tol_planar_mm: float = 0.5
-    tol_surface_m: float = 0.05
-    tol_facing_rad: float = 0.035
-    tol_volume_spread: float = 0.005
-    criteria: str = "fabshell"
-    seed: int = 0
-    allow_flip: bool = False
-    w_similarity: float = 1.0
-    w_approximation: float = 0.5
-    w_facing: float = 1.0
-    density_kg_m3: float = 2400.0
-    max_seconds: float = 120.0
-    max_attempts: int = 0
-    workers: int = 0
-    search_paths: int = 1
-    guarded_merges: bool = False
+    fairing: bool = PARAMETERS["fairing"].default
+    tol_form_kept: float = PARAMETERS["tol_form_kept"].default
+    allow_below_ground: bool = PARAMETERS["allow_below_ground"].default
+    thickness_m: float = PARAMETERS["thickness_m"].default
+    bevel_mode: BevelMode = BevelMode(PARAMETERS["bevel_mode"].default)
+    tol_congruence_mm: float = PARAMETERS["tol_congruence_mm"].default
+    tol_planar_mm: float = PARAMETERS["tol_planar_mm"].default
+    tol_surface_m: float = PARAMETERS["tol_surface_m"].default
+    tol_facing_rad: float = PARAMETERS["tol_facing_rad"].default
+    tol_volume_spread: float = PARAMETERS["tol_volume_spread"].default
+    criteria: str = PARAMETERS["criteria"].default
+    seed: int = PARAMETERS["seed"].default
+    allow_flip: bool = PARAMETERS["allow_flip"].default
+    w_similarity: float = PARAMETERS["w_similarity"].default
+    w_approximation: float = PARAMETERS["w_approximation"].default
+    w_facing: float = PARAMETERS["w_facing"].default
+    density_kg_m3: float = PARAMETERS["density_kg_m3"].default
+    max_seconds: float = PARAMETERS["max_seconds"].default
+    max_attempts: int = PARAMETERS["max_attempts"].default
+    workers: int = PARAMETERS["workers"].default
+    search_paths: int = PARAMETERS["search_paths"].default
+    guarded_merges: bool = PARAMETERS["guarded_merges"].default
 
     def __post_init__(self):
         for f in fields(self):
             value = getattr(self, f.name)
-            default, lo, hi, unit, _ = PARAMETERS[f.name]
+            default, lo, hi, unit = PARAMETERS[f.name][:4]
             if f.name == "bevel_mode":
                 try:
                     object.__setattr__(self, "bevel_mode", BevelMode(value))

@@ -127,3 +127,40 @@ def test_parameter_reference_in_docs_is_current():
     start = doc.index("<!-- generated: fabshell.cli.parameter_table() -->\n")
     body = doc[start:].split("\n", 1)[1].split("<!-- end generated -->")[0]
     assert body == parameter_table(), "docs/parameters.md is stale: regenerate it"
+
+
+def test_every_parameter_is_written_once_and_the_dataclass_and_options_follow():
+    """RunParameters' and Tolerances' defaults are the table's; each parameter with
+    a flag is an option of ``fabshell run`` whose value reaches RunParameters
+    unchanged, and a boolean flag sets the opposite of its default."""
+    from dataclasses import fields
+
+    from fabshell.cli import _run_parameters, build_parser
+    from fabshell.params import PARAMETERS, RunParameters, Tolerances
+
+    defaults = RunParameters()
+    assert {f.name for f in fields(RunParameters)} == set(PARAMETERS)
+    for key, par in PARAMETERS.items():
+        value = getattr(defaults, key)
+        assert (value.value if key == "bevel_mode" else value) == par.default, key
+    assert Tolerances().congruence_mm == PARAMETERS["tol_congruence_mm"].default
+    run = build_parser()._subparsers._group_actions[0].choices["run"]
+    dest = {a.option_strings[-1]: a.dest for a in run._actions if a.option_strings}
+    for key, par in PARAMETERS.items():
+        if par.flag is None:
+            continue
+        assert dest[par.flag] == key
+        if isinstance(par.default, bool):
+            argv = [par.flag]
+            expected = not par.default
+        elif par.choices:
+            expected = par.choices[-1]
+            argv = [par.flag, expected]
+        else:
+            expected = par.high if isinstance(par.default, int) else 0.5 * (par.low + par.high)
+            argv = [par.flag, str(expected)]
+        if key == "allow_flip":  # needs prism elements
+            argv += ["--bevel", "prism"]
+        args = build_parser().parse_args(["run", "c2-48", *argv])
+        got = getattr(_run_parameters(args), key)
+        assert (got.value if key == "bevel_mode" else got) == expected, key
