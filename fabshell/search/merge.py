@@ -784,8 +784,9 @@ class MergeSearch:
         stop once a final pass (each set with its 2 nearest) is complete (each
         path of several)."""
         # failed pairs: key -> version (accepted rounds so far) of the geometry
-        # they failed on; a pair is retried only on a newer geometry, at most
-        # ``max_tries`` times
+        # they failed on.  The rounds skip every pair that has failed once
+        # (``candidates(st, self.failed)``), so their ``max_tries`` filter never
+        # binds; the final pass retries a pair on each newer geometry
         self.failed: dict = {}
         self.tries: dict = {}
         # pair key -> how far the last attempt of that single merge missed (the
