@@ -27,7 +27,7 @@ from ..surface import DesignSurface
 from ..symmetry import Symmetry
 from . import workers
 from .evaluator import ShellEvaluator
-from .state import SearchRecord, SearchResult, SearchState, Stop, WarmStart
+from .state import InBook, PathBook, SearchRecord, SearchResult, SearchState, Stop, WarmStart
 from .targets import give_up_limits, internal_tolerances
 from .workers import _attempt_in_worker, _batch_in_worker
 
@@ -81,11 +81,11 @@ class MergeSearch:
         self._orbit_sets_of = None  # (orbit labels, orbits of each set) of the last state
         self._set_shapes_of = None  # (state, its set shapes): the last state's
         self._pair_keys_of = (None, {})  # (orbit labels, (set a, set b) -> pair key)
-        self.reach = self.verify_neighbors  # nearest sets per set in the final pass (widens)
         # (seed, path): candidate orders perturbed for the search's later paths; None: shape order
         self.order_noise: tuple[int, int] | None = None
-        # single merges with the guarded least squares (attempt); per path
-        self.guarded = bool(params.guarded_merges)
+        # the path's bookkeeping (single merges with the guarded least squares, the
+        # final pass's reach, failed pairs, ...); each path starts its own (_merge)
+        self.book = PathBook(bool(params.guarded_merges), self.verify_neighbors)
         self.t0 = time.perf_counter()
         self.deadline = Stop(float("inf"))
         # optimized attempts whose results this process has read (its own and its
@@ -672,22 +672,20 @@ class MergeSearch:
             | ({"paths": paths} if len(paths) > 1 else {}),
         )
 
-    # what one path's final pass is read from (_merge sets them; _run reads the best's)
-    _PATH_STATE = (
-        "failed",
-        "tries",
-        "missed_by",
-        "near_miss",
-        "heavy_failed",
-        "other_failed",
-        "version",
-        "pass_complete",
-        "pass_complete_k",
-        "reach",
-        "_carried_version",
-        "_heavy_found_last",
-        "guarded",
-    )
+    # the current path's bookkeeping, read and written as attributes (PathBook)
+    failed = InBook("failed")
+    tries = InBook("tries")
+    missed_by = InBook("missed_by")
+    near_miss = InBook("near_miss")
+    heavy_failed = InBook("heavy_failed")
+    other_failed = InBook("other_failed")
+    version = InBook("version")
+    pass_complete = InBook("pass_complete")
+    pass_complete_k = InBook("pass_complete_k")
+    reach = InBook("reach")
+    _carried_version = InBook("carried_version")
+    _heavy_found_last = InBook("heavy_found_last")
+    guarded = InBook("guarded")
 
     def _later_paths(
         self, orbits: SearchState, st: SearchState, rounds: int, out_of_time: bool, t_start: float
@@ -715,11 +713,8 @@ class MergeSearch:
                 "best": False,
             }
 
-        def bookkeeping():
-            return {a: getattr(self, a) for a in self._PATH_STATE}
-
         paths = [summary(1, st, t_start, out_of_time)]
-        best = (0, st, rounds, out_of_time, bookkeeping())
+        best = (0, st, rounds, out_of_time, self.book)
         feasible = any(r.feasible for r in self.records)  # else nothing to improve on
         for path in range(2, n_paths + 1):
             if out_of_time or not feasible or self.deadline.reached(self.attempts_read):
@@ -727,8 +722,11 @@ class MergeSearch:
             t_begin = time.perf_counter()
             n_rec = len(self.records)
             # even paths take the other least squares for single merges; path 2 in
-            # the order of shape, the later ones in perturbed orders
-            self.guarded = bool(self.params.guarded_merges) != (path % 2 == 0)
+            # the order of shape, the later ones in perturbed orders (a new book:
+            # the best path's stays as it ended)
+            self.book = PathBook(
+                bool(self.params.guarded_merges) != (path % 2 == 0), self.verify_neighbors
+            )
             self.order_noise = (int(self.params.seed), path) if path >= 3 else None
             call(
                 self.progress,
@@ -745,10 +743,8 @@ class MergeSearch:
             paths.append(summary(path, st_p, t_begin, out_of_time))
             # a path cut by the budget counts only if it got below the best
             if st_p.k < best[1].k:
-                best = (len(paths) - 1, st_p, rp, out_of_time, bookkeeping())
-        i, st, rounds, oot_best, state = best
-        for a, v in state.items():
-            setattr(self, a, v)
+                best = (len(paths) - 1, st_p, rp, out_of_time, self.book)
+        i, st, rounds, oot_best, self.book = best
         paths[i]["best"] = True
         if not oot_best and not self.deadline.reached(self.attempts_read) and feasible:
             # time left: the best path's final passes widen (4, 8, ... nearest, every
@@ -783,33 +779,16 @@ class MergeSearch:
         ``time`` has passed with the state still above ``k``.  ``first_pass_only``:
         stop once a final pass (each set with its 2 nearest) is complete (each
         path of several)."""
-        # failed pairs: key -> version (accepted rounds so far) of the geometry
-        # they failed on.  The rounds skip every pair that has failed once
-        # (``candidates(st, self.failed)``), so their ``max_tries`` filter never
-        # binds; the final pass retries a pair on each newer geometry
-        self.failed: dict = {}
-        self.tries: dict = {}
-        # pair key -> how far the last attempt of that single merge missed (the
-        # largest optimizer violation in units of the reported tolerances; 0 kept)
-        self.missed_by: dict = {}
-        # single merges measured and failed (near misses), and those the heavier
-        # damping failed too: pair key -> version, as ``failed``
-        self.near_miss: dict = {}
-        self.heavy_failed: dict = {}
-        # single merges the path's other least squares failed too (the last stage)
-        self.other_failed: dict = {}
-        self.version = 0
-        self._carried_version = -1
-        self._heavy_found_last = False
-        # reach -> seconds: the final passes complete at k = pass_complete_k
-        self.pass_complete: dict = {}
-        self.pass_complete_k = -1
-        self.reach = self.verify_neighbors
+        # a fresh bookkeeping for this path (the path's least squares carried over);
+        # the rounds skip every pair that has failed once (``candidates(st,
+        # self.failed)``), so their ``max_tries`` filter never binds; the final
+        # pass retries a pair on each newer geometry (PathBook)
+        self.book = PathBook(self.guarded, self.verify_neighbors)
         return self._merge_loop(st, switch, first_pass_only, verifying=False)
 
     def _merge_loop(self, st: SearchState, switch, first_pass_only: bool, verifying: bool):
         """:meth:`_merge`'s rounds and final passes, on the bookkeeping as it is
-        (:data:`_PATH_STATE`).  ``verifying``: begin with the final passes (to
+        (:attr:`book`).  ``verifying``: begin with the final passes (to
         widen those of a search that stopped at ``st``)."""
         batch = max(2, st.k // 8)
         rounds = 0

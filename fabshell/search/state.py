@@ -128,3 +128,50 @@ class Stop:
         """Whichever of the two comes first, in each of its limits."""
         limits = [a for a in (self.attempts, other.attempts) if a is not None]
         return Stop(min(self.clock_s, other.clock_s), min(limits) if limits else None)
+
+
+@dataclass
+class PathBook:
+    """One search path's bookkeeping of its rounds and final passes (mutable: the
+    search updates it as it goes; a path that ends keeps its own, and the best
+    path's is what the answer reports).
+
+    Pair keys map to the ``version`` (kept merges so far on this path) of the
+    geometry an event happened on: ``failed`` (and ``tries``, how often),
+    ``near_miss`` (measured, not given up), ``heavy_failed`` (the heavier
+    damping failed too), ``other_failed`` (the other least squares failed too);
+    ``missed_by``: how far the pair's last single attempt missed, in units of the
+    reported tolerances (0 kept).  ``reach``: nearest sets per set in the final
+    pass; ``pass_complete``: reach -> seconds at which the pass at
+    ``pass_complete_k`` was complete.  ``carried_version`` / ``heavy_found_last``:
+    the earlier near misses carried into the next pass after the heavier damping
+    found a merge.  ``guarded``: the path's least squares for single merges."""
+
+    guarded: bool
+    reach: int
+    failed: dict = field(default_factory=dict)
+    tries: dict = field(default_factory=dict)
+    missed_by: dict = field(default_factory=dict)
+    near_miss: dict = field(default_factory=dict)
+    heavy_failed: dict = field(default_factory=dict)
+    other_failed: dict = field(default_factory=dict)
+    version: int = 0
+    carried_version: int = -1
+    heavy_found_last: bool = False
+    pass_complete: dict = field(default_factory=dict)
+    pass_complete_k: int = -1
+
+
+class InBook:
+    """An attribute of :class:`MergeSearch` that reads and writes its current
+    :class:`PathBook`'s field ``name`` (the search's code reads ``self.failed``;
+    the path's bookkeeping is one object that a path keeps)."""
+
+    def __init__(self, name: str):
+        self.name = name
+
+    def __get__(self, obj, owner=None):
+        return self if obj is None else getattr(obj.book, self.name)
+
+    def __set__(self, obj, value) -> None:
+        setattr(obj.book, self.name, value)
