@@ -598,7 +598,7 @@ def optimizer_one(name: str = "c2-768", merge_fraction: str = "0.05", seconds: s
     n_merge = max(1, int(float(merge_fraction) * st0.k))
     pairs, used = [], set()
     for c in search.candidates(st0, set()):
-        sa, sb = int(st0.orbit_label[c[1]]), int(st0.orbit_label[c[2]])
+        sa, sb = int(st0.orbit_label[c.orbit_a]), int(st0.orbit_label[c.orbit_b])
         if sa in used or sb in used:
             continue
         pairs.append(c)

@@ -43,7 +43,7 @@ because step 1 is feasible by construction.
 
 from .evaluator import ShellEvaluator
 from .merge import MergeSearch
-from .state import SearchRecord, SearchResult, SearchState, Stop, WarmStart
+from .state import Candidate, SearchRecord, SearchResult, SearchState, Stop, WarmStart
 from .targets import give_up_limits, internal_tolerances
 
 __all__ = [
@@ -53,6 +53,7 @@ __all__ = [
     "SearchResult",
     "SearchState",
     "Stop",
+    "Candidate",
     "WarmStart",
     "give_up_limits",
     "internal_tolerances",

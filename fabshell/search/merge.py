@@ -27,7 +27,16 @@ from ..surface import DesignSurface
 from ..symmetry import Symmetry
 from . import workers
 from .evaluator import ShellEvaluator
-from .state import InBook, PathBook, SearchRecord, SearchResult, SearchState, Stop, WarmStart
+from .state import (
+    Candidate,
+    InBook,
+    PathBook,
+    SearchRecord,
+    SearchResult,
+    SearchState,
+    Stop,
+    WarmStart,
+)
 from .targets import give_up_limits, internal_tolerances
 from .workers import _attempt_in_worker, _batch_in_worker
 
@@ -147,10 +156,8 @@ class MergeSearch:
         self._set_shapes_of = (st, shapes)
         return shapes
 
-    def candidates(
-        self, st: SearchState, failed, neighbors: int | None = None
-    ) -> list[tuple[float, int, int, int, bool]]:
-        """Pairs ``(descriptor distance, orbit a, orbit b, order s, flip)``, nearest first.
+    def candidates(self, st: SearchState, failed, neighbors: int | None = None) -> list[Candidate]:
+        """Candidate merges (:class:`Candidate`), nearest first.
 
         A pair names its two sets by one orbit of each (orbits keep their
         identity as sets merge); in ``st``, set b's slot ``(j + s) % 4`` (or
@@ -195,16 +202,17 @@ class MergeSearch:
                         key = (min(a, b), max(a, b))
                         if key not in out or dd < out[key][0]:
                             # set b under order s matches set a
-                            out[key] = (float(dd), int(a), int(b), s, flip)
+                            out[key] = Candidate(float(dd), int(a), int(b), s, flip)
         del labels_members
         first = np.full(k, -1, np.int64)
         first[st.orbit_label[::-1]] = np.arange(len(st.orbit_label))[::-1]
         out = {
-            key: (d, int(first[a]), int(first[b]), s, fl) for key, (d, a, b, s, fl) in out.items()
+            key: Candidate(d, int(first[a]), int(first[b]), s, fl)
+            for key, (d, a, b, s, fl) in out.items()
         }
         ordered = sorted(out.values())
         if self.order_noise is not None:
-            ordered.sort(key=lambda c: c[0] * (1.0 + self.ORDER_NOISE * self._noise(st, c)))
+            ordered.sort(key=lambda c: c.distance * (1.0 + self.ORDER_NOISE * self._noise(st, c)))
         cands, seen = [], set()
         for c in ordered:
             key = self._pair_key(st, c)
@@ -286,7 +294,7 @@ class MergeSearch:
         t = time.perf_counter()
         lab, perm = self.merged_state(st, pairs)
         a = self.evaluator.assignment(lab, perm)
-        merged = {int(lab[c[1]]) for c in pairs}
+        merged = {int(lab[c.orbit_a]) for c in pairs}
         prob = self.problem(a, st, lab, None if thorough else merged)
         if thorough:
             prob.opt = replace(
@@ -1042,7 +1050,7 @@ class MergeSearch:
         groups, used = [], set()
         for c in cands:
             group = self._with_mirror(st, c)
-            sets = {int(st.orbit_label[x]) for g in group for x in (g[1], g[2])}
+            sets = {int(st.orbit_label[x]) for g in group for x in (g.orbit_a, g.orbit_b)}
             if sets & used:
                 continue
             groups.append(group)
@@ -1307,27 +1315,28 @@ class MergeSearch:
         if not self.mirror:
             return [c]
         mo = self.sym.mirror_orbit
-        la, lb = st.orbit_label[c[1]], st.orbit_label[c[2]]
-        ma, mb = st.orbit_label[mo[c[1]]], st.orbit_label[mo[c[2]]]
+        la, lb = st.orbit_label[c.orbit_a], st.orbit_label[c.orbit_b]
+        ma, mb = st.orbit_label[mo[c.orbit_a]], st.orbit_label[mo[c.orbit_b]]
         if {ma, mb} == {la, lb}:
             return [c]
-        return [c, self._resolve(st, (c[0], int(mo[c[1]]), int(mo[c[2]]), 0, False))]
+        mirror = Candidate(c.distance, int(mo[c.orbit_a]), int(mo[c.orbit_b]), 0, False)
+        return [c, self._resolve(st, mirror)]
 
     def _resolve(self, st: SearchState, c):
         """The pair with the best correspondence between its two sets in ``st``."""
         from ..similarity import best_alignment
 
         C = self._set_shapes(st)
-        a, b = st.orbit_label[c[1]], st.orbit_label[c[2]]
+        a, b = st.orbit_label[c.orbit_a], st.orbit_label[c.orbit_b]
         _, order, _, _ = best_alignment(C[[b]], C[[a]], self.params.allow_flip)
         o = int(order[0])
-        return (c[0], c[1], c[2], o % 4, o >= 4)
+        return Candidate(c.distance, c.orbit_a, c.orbit_b, o % 4, o >= 4)
 
     def _resolve_groups(self, st: SearchState, groups: list) -> list:
         """Groups re-expressed for ``st``: correspondences recomputed, merged or clashing ones dropped."""
         out, used = [], set()
         for grp in groups:
-            sets = [(int(st.orbit_label[c[1]]), int(st.orbit_label[c[2]])) for c in grp]
+            sets = [(int(st.orbit_label[c.orbit_a]), int(st.orbit_label[c.orbit_b])) for c in grp]
             flat = {x for pair in sets for x in pair}
             # within a group a set may take part twice (A with B and with B's
             # mirror image); groups must not share sets
@@ -1339,7 +1348,7 @@ class MergeSearch:
 
     def _pair_key(self, st: SearchState, c) -> frozenset:
         """A pair of sets as orbit sets, the same for its mirror image (which behaves the same)."""
-        sa, sb = int(st.orbit_label[c[1]]), int(st.orbit_label[c[2]])
+        sa, sb = int(st.orbit_label[c.orbit_a]), int(st.orbit_label[c.orbit_b])
         keys = self._pair_keys_of
         if keys[0] is not st.orbit_label:  # the cache holds one state's pairs
             keys = self._pair_keys_of = (st.orbit_label, {})

@@ -4,12 +4,28 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
 from ..clustering import Assignment
 from ..metrics import Metrics
 from ..molds import MoldSet
+
+
+class Candidate(NamedTuple):
+    """A candidate merge of two sets: set b into set a.
+
+    The sets are named by one orbit of each (``orbit_a``, ``orbit_b``: orbits keep
+    their identity as sets merge); ``distance`` is their shape descriptors'
+    distance (candidates sort nearest first); set b's slot ``(j + order) % 4``
+    (``(order - j) % 4`` when ``flip``) matches set a's slot j."""
+
+    distance: float
+    orbit_a: int
+    orbit_b: int
+    order: int
+    flip: bool
 
 
 @dataclass(frozen=True)
