@@ -3,6 +3,11 @@
 Each case runs in a fresh child process so that its peak memory (the
 child's maximum resident set size) is its own.  Wall-clock times are
 measured here, never asserted in tests.
+
+Why one module of ~730 lines: the benchmarks of four stages (form finding,
+runs, export, optimizer) with their table writers; not part of a run's
+import chain (only ``fabshell bench`` imports it).  Issue 25 moves it out
+of the package, one module per benchmark.
 """
 
 from __future__ import annotations

@@ -3,6 +3,12 @@
 Every command validates its input before it writes anything; a user error
 prints one line ``fabshell: error: ...`` and exits non-zero (2 for bad
 input; see :mod:`fabshell.errors`); ``--verbose`` shows the traceback.
+
+Why one module of ~620 lines: the argparse definitions of every command
+and their thin command functions, no geometry; the parameter options are
+already derived from :data:`fabshell.params.PARAMETERS`.  Issue 25 splits
+the commands (run, inspect/export/report, bench, init) into modules of
+their own.
 """
 
 from __future__ import annotations

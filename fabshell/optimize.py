@@ -44,6 +44,12 @@ a factor of 9 after 1,000 evaluations, and SLSQP managed 2 evaluations in
 the constraints from there.  Every gradient is analytic and checked against
 finite differences in the tests.  Feasibility of a result is decided by
 :mod:`fabshell.metrics` on the solids, not here.
+
+Why one module of ~1,260 lines: not yet split.  The cut issue 25 plans is an
+``optim/`` package: the problem and its terms with their Jacobians
+(``CongruenceProblem``, ~600 lines), the least-squares driver, the bevels
+(minimax LP) and the one module that imports nlopt.  Every step must keep
+``tests/guard_search.py`` the same to the bit.
 """
 
 from __future__ import annotations

@@ -1,4 +1,13 @@
-"""The merge search (:class:`MergeSearch`): its strategy is in :mod:`fabshell.search`."""
+"""The merge search (:class:`MergeSearch`): its strategy is in :mod:`fabshell.search`
+and docs/search.md.
+
+Why one module of ~1,390 lines: the split of issue 25 is under way (the
+evaluator, state, bookkeeping, candidates and workers already left); what
+remains is one loop whose stages share the path's bookkeeping: the rounds of
+batches, the final pass, the paths, and the streaming of attempts through
+the workers.  Each is to become a module of its own, every step checked by
+``tests/guard_search.py`` to give the same answer to the bit.
+"""
 
 from __future__ import annotations
 
@@ -79,8 +88,6 @@ class MergeSearch:
         # optimizer moves vertices only in the fully symmetric subspace.
         self.mirror = has_mirror if mirror_symmetric is None else (mirror_symmetric and has_mirror)
         self.evaluator = ShellEvaluator(mesh, design, sym, params, self.tol, self.mirror, local)
-        self.mode = self.evaluator.mode
-        self.ref_area = self.evaluator.ref_area
         self.records: list[SearchRecord] = []
         self.workers = params.search_workers
         self._pool = None
@@ -680,6 +687,15 @@ class MergeSearch:
             | ({"paths": paths} if len(paths) > 1 else {}),
         )
 
+    @property
+    def mode(self) -> BevelMode:
+        return self.evaluator.mode
+
+    @property
+    def ref_area(self) -> np.ndarray:
+        """``(f,)`` the planar faces' areas, m^2 (the collapse guard's reference)."""
+        return self.evaluator.ref_area
+
     # the current path's bookkeeping, read and written as attributes (PathBook)
     failed = InBook("failed")
     tries = InBook("tries")
@@ -730,21 +746,18 @@ class MergeSearch:
             t_begin = time.perf_counter()
             n_rec = len(self.records)
             # even paths take the other least squares for single merges; path 2 in
-            # the order of shape, the later ones in perturbed orders (a new book:
-            # the best path's stays as it ended)
-            self.book = PathBook(
-                bool(self.params.guarded_merges) != (path % 2 == 0), self.verify_neighbors
-            )
+            # the order of shape, the later ones in perturbed orders
+            guarded = bool(self.params.guarded_merges) != (path % 2 == 0)
             self.order_noise = (int(self.params.seed), path) if path >= 3 else None
             call(
                 self.progress,
                 f"k search: path {path} of {n_paths}, from the orbits "
                 + ("in a perturbed order" if path >= 3 else "in the order of shape")
-                + (", guarded least squares" if self.guarded else "")
+                + (", guarded least squares" if guarded else "")
                 + f" (the best so far: k = {best[1].k})",
             )
             try:
-                st_p, rp, out_of_time = self._merge(orbits, first_pass_only=True)
+                st_p, rp, out_of_time = self._merge(orbits, first_pass_only=True, guarded=guarded)
             finally:
                 self.order_noise = None
             self._label_path(n_rec, path)
@@ -781,17 +794,19 @@ class MergeSearch:
         st: SearchState,
         switch: tuple[float, int] | None = None,
         first_pass_only: bool = False,
+        guarded: bool | None = None,
     ):
         """Merge from ``st`` until no candidate is left or the deadline; returns
         ``(state, rounds, out_of_time)``.  ``switch = (time, k)``: stop early once
         ``time`` has passed with the state still above ``k``.  ``first_pass_only``:
         stop once a final pass (each set with its 2 nearest) is complete (each
-        path of several)."""
-        # a fresh bookkeeping for this path (the path's least squares carried over);
+        path of several).  ``guarded``: the path's least squares for single
+        merges (default: the current path's)."""
+        # a fresh bookkeeping for this path (an ended path keeps its own book);
         # the rounds skip every pair that has failed once (``candidates(st,
         # self.failed)``), so their ``max_tries`` filter never binds; the final
         # pass retries a pair on each newer geometry (PathBook)
-        self.book = PathBook(self.guarded, self.verify_neighbors)
+        self.book = PathBook(self.guarded if guarded is None else guarded, self.verify_neighbors)
         return self._merge_loop(st, switch, first_pass_only, verifying=False)
 
     def _merge_loop(self, st: SearchState, switch, first_pass_only: bool, verifying: bool):
