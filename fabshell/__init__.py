@@ -1,9 +1,9 @@
 """fabshell: discrete shells from as few different elements as possible.
 
 The pipeline (SPEC section 1) is a chain of stages, each a module with one
-job: :mod:`~fabshell.cases` / :mod:`~fabshell.inputs` (plans),
-:mod:`~fabshell.subdivision`, :mod:`~fabshell.formfind`,
-:mod:`~fabshell.planarize`, and the later stages; :mod:`~fabshell.pipeline`
+job: :mod:`~fabshell.io.cases` / :mod:`~fabshell.io.inputs` (plans),
+:mod:`~fabshell.shape.subdivision`, :mod:`~fabshell.shape.formfind`,
+:mod:`~fabshell.shape.planarize`, and the later stages; :mod:`~fabshell.pipeline`
 alone knows their order.  ``import fabshell`` is light: the heavy pieces
 (OpenCascade, nlopt, matplotlib) load only when used.
 """
@@ -14,7 +14,7 @@ __all__ = ["run", "write_package", "RunResult", "RunParameters", "InputError", "
 
 _LAZY = {
     "run": ("api", "run"),
-    "write_package": ("package", "write_package"),
+    "write_package": ("io.package", "write_package"),
     "RunResult": ("pipeline", "RunResult"),
     "RunParameters": ("params", "RunParameters"),
     "InputError": ("errors", "InputError"),

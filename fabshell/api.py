@@ -1,5 +1,5 @@
 """The Python API in one call: :func:`run` a built-in case, an OBJ file or arrays,
-then :func:`~fabshell.package.write_package` its result.
+then :func:`~fabshell.io.package.write_package` its result.
 
 >>> import fabshell
 >>> r = fabshell.run("c2-48", max_attempts=200)              # doctest: +SKIP
@@ -37,7 +37,7 @@ def run(
 
     ``source``: a built-in case name (``fabshell cases``), a path to an OBJ quad
     mesh, or ``(vertices (n, 3) or (n, 2) m, faces (f, 4) 0-based)``.  For a
-    mesh: ``supports`` (rules of :mod:`fabshell.supports`, e.g. ``"boundary"``;
+    mesh: ``supports`` (rules of :mod:`fabshell.io.supports`, e.g. ``"boundary"``;
     an OBJ may carry a ``.tags.json`` instead), ``level`` extra subdivisions,
     ``rise_m`` (default: the case's, or 0.2 x a plan's shorter extent),
     ``release_corners`` (edges, or ``"auto"``), ``formfound`` (the mesh is
@@ -45,12 +45,12 @@ def run(
     (``tol_congruence_mm=3.0``, ``max_attempts=500``, ...).  ``progress``: a
     callable taking one line of text.
     """
-    from .cases import case_names
     from .errors import InputError
-    from .formfind import FormFindOptions
-    from .inputs import default_rise_m, load_case, load_mesh_arrays, load_mesh_file
+    from .io.cases import case_names
+    from .io.inputs import default_rise_m, load_case, load_mesh_arrays, load_mesh_file
     from .params import RunParameters
     from .pipeline import run_shell
+    from .shape.formfind import FormFindOptions
 
     params = RunParameters.from_dict(parameters, "fabshell.run")
     if isinstance(source, tuple):

@@ -207,7 +207,7 @@ def _config(args) -> dict:
     path = getattr(args, "config", None)
     if not path:
         return {}
-    from .config import read_config
+    from .io.config import read_config
 
     return read_config(path)
 
@@ -220,7 +220,7 @@ def _pick(cli_value, cfg: dict, section: str, key: str, default=None):
 
 
 def _shell_input(args, cfg: dict | None = None):
-    from .inputs import load_case, load_mesh_file
+    from .io.inputs import load_case, load_mesh_file
 
     cfg = cfg or {}
     case = _pick(args.case, cfg, "input", "case")
@@ -249,18 +249,18 @@ def _shell_input(args, cfg: dict | None = None):
         raise InputError("--supports applies to --mesh; a built-in case has its own supports")
     if formfound:
         raise InputError("--formfound applies to --mesh (a shell form-found elsewhere)")
-    from .cases import DEFAULT_CASE
+    from .io.cases import DEFAULT_CASE
 
     return load_case(case or DEFAULT_CASE, level)
 
 
 def _formfind_options(args, shell, cfg: dict | None = None):
-    from .formfind import FormFindOptions
+    from .shape.formfind import FormFindOptions
 
     cfg = cfg or {}
     rise = _pick(args.rise, cfg, "formfind", "rise_m", shell.rise_m)
     if rise is None and not shell.source.get("formfound"):
-        from .inputs import DEFAULT_RISE_FRACTION, default_rise_m
+        from .io.inputs import DEFAULT_RISE_FRACTION, default_rise_m
 
         rise = default_rise_m(shell.mesh)
         print(
@@ -278,7 +278,7 @@ def _formfind_options(args, shell, cfg: dict | None = None):
 
 def effective_config(shell, ff, params, out: Path, brep: bool, start_from=None) -> dict:
     """The design file that re-runs this package exactly."""
-    from .config import RUN_SECTIONS
+    from .io.config import RUN_SECTIONS
 
     src = shell.source
     inp = {"level": src.get("level", 0)}
@@ -313,7 +313,7 @@ def effective_config(shell, ff, params, out: Path, brep: bool, start_from=None) 
 
 
 def cmd_cases(args) -> int:
-    from .cases import case_names, get_case
+    from .io.cases import case_names, get_case
 
     print(f"{'case':10s} {'N':>6s}  {'g':>2s}  description")
     for name in case_names():
@@ -324,10 +324,10 @@ def cmd_cases(args) -> int:
 
 
 def cmd_formfind(args) -> int:
-    from .outdir import check_writable, staged_directory
-    from .outputs import write_formfind
+    from .core.progress import Progress
+    from .io.outdir import check_writable, staged_directory
+    from .io.outputs import write_formfind
     from .pipeline import run_formfind
-    from .progress import Progress
 
     shell = _shell_input(args)
     options = _formfind_options(args, shell)
@@ -359,7 +359,7 @@ def cmd_formfind(args) -> int:
 
 
 def _run_parameters(args, cfg: dict | None = None):
-    from .config import run_values
+    from .io.config import run_values
     from .params import PARAMETERS, RunParameters
 
     values = run_values(cfg or {})
@@ -373,12 +373,12 @@ def _run_parameters(args, cfg: dict | None = None):
 
 
 def cmd_run(args) -> int:
-    from .config import dump
+    from .core.progress import Progress
     from .errors import ConvergenceError
-    from .outdir import check_writable, staged_directory
-    from .package import summary_line, write_package
+    from .io.config import dump
+    from .io.outdir import check_writable, staged_directory
+    from .io.package import summary_line, write_package
     from .pipeline import run_shell
-    from .progress import Progress
 
     cfg = _config(args)
     shell = _shell_input(args, cfg)
@@ -392,7 +392,7 @@ def cmd_run(args) -> int:
     start = None
     if start_from:
         from .errors import InspectionError
-        from .manifest import load_manifest, warm_start_from_manifest
+        from .io.manifest import load_manifest, warm_start_from_manifest
 
         try:
             start = warm_start_from_manifest(load_manifest(start_from), str(start_from))
@@ -421,11 +421,11 @@ def cmd_run(args) -> int:
 def cmd_export(args) -> int:
     import shutil
 
-    from .export import write_brep
-    from .manifest import load_manifest
-    from .outdir import check_writable, staged_directory
-    from .outputs import write_json
-    from .progress import Progress
+    from .cad.export import write_brep
+    from .core.progress import Progress
+    from .io.manifest import load_manifest
+    from .io.outdir import check_writable, staged_directory
+    from .io.outputs import write_json
 
     src = Path(args.manifest)
     src_dir = src if src.is_dir() else src.parent
@@ -449,9 +449,9 @@ def cmd_export(args) -> int:
 
 
 def cmd_inspect(args) -> int:
+    from .core.progress import Progress
     from .errors import InspectionError
-    from .inspection import inspect_package
-    from .progress import Progress
+    from .io.inspection import inspect_package
 
     progress = Progress(enabled=False if args.quiet else None)
     ins = inspect_package(args.folder, iges=not args.no_iges, progress=progress)
@@ -468,14 +468,14 @@ def cmd_report(args) -> int:
     import tempfile
 
     from .errors import ExportError
-    from .report import write_report
+    from .io.report import write_report
 
     folder = Path(args.folder)
     if not (folder / "manifest.json").is_file():
         raise InputError(f"{folder} is not a package (no manifest.json)")
     # build the new report aside, then swap it in: whole or not at all
     with tempfile.TemporaryDirectory(dir=folder) as tmp:
-        from .manifest import load_manifest
+        from .io.manifest import load_manifest
 
         man = load_manifest(folder)
         write_report(Path(tmp), man)
@@ -492,8 +492,8 @@ def cmd_report(args) -> int:
 
 
 def cmd_init(args) -> int:
-    from .config import template
     from .errors import ExportError
+    from .io.config import template
 
     path = Path(args.path)
     if path.exists() and not args.force:
@@ -504,7 +504,7 @@ def cmd_init(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .bench import bench_export, bench_formfind, bench_optimizer, bench_run
+    from .bench.cases import bench_export, bench_formfind, bench_optimizer, bench_run
 
     if args.what == "run":
         return bench_run(
@@ -521,7 +521,7 @@ def cmd_bench(args) -> int:
     if args.what == "optimizer":
         return bench_optimizer(args.cases, args.md, quiet=args.quiet)
     if args.what == "plans":
-        from .bench_plans import bench_plans
+        from .bench.plans import bench_plans
 
         return bench_plans(args.md, quiet=args.quiet, max_seconds=args.max_seconds or 20.0)
     return bench_formfind(args.cases, args.md, quiet=args.quiet)
@@ -558,7 +558,7 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # a geometry the code cannot handle: never a bare traceback
         if getattr(args, "verbose", False):
             traceback.print_exc()
-        from .progress import last_stage
+        from .core.progress import last_stage
 
         stage = last_stage()
         where = f" during {stage!r}" if stage else ""
@@ -578,7 +578,7 @@ if __name__ == "__main__":  # pragma: no cover
 def parameter_table() -> str:
     """The parameter reference of docs/parameters.md: every design-file key with its
     command-line option, default, unit, allowed range and meaning (kept in sync by a test)."""
-    from .config import SECTIONS, _section_keys
+    from .io.config import SECTIONS, _section_keys
     from .params import PARAMETERS
 
     run = build_parser()._subparsers._group_actions[0].choices["run"]

@@ -12,7 +12,7 @@ import os
 from dataclasses import asdict, dataclass, fields
 from typing import NamedTuple
 
-from .elements import BevelMode
+from .elements.hexahedra import BevelMode
 from .errors import InputError
 
 

@@ -12,23 +12,23 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .core.geometry import diagonal_distance
+from .core.mesh import QuadMesh
+from .core.progress import call
 from .errors import InputError
-from .fairing import FairingResult, fair
-from .formcheck import FormKept
-from .formfind import FormFindOptions, FormFindResult, form_find, form_find_levels
-from .geometry import diagonal_distance
-from .inputs import ShellInput
-from .mesh import QuadMesh
-from .planarize import PlanarizeResult, planarize
-from .progress import call
+from .io.inputs import ShellInput
+from .shape.fairing import FairingResult, fair
+from .shape.formcheck import FormKept
+from .shape.formfind import FormFindOptions, FormFindResult, form_find, form_find_levels
+from .shape.planarize import PlanarizeResult, planarize
 
 if TYPE_CHECKING:  # types only: these modules load when a run needs them
-    from .metrics import Metrics
-    from .molds import MoldSet
+    from .elements.metrics import Metrics
+    from .elements.molds import MoldSet
     from .params import RunParameters
     from .search import SearchResult
-    from .surface import DesignSurface
-    from .symmetry import Symmetry
+    from .shape.surface import DesignSurface
+    from .shape.symmetry import Symmetry
 
 # The final polish: nlopt's MMA on the fabricator's objective F_t under the
 # tolerances as constraints, from the search's answer, at most this many
@@ -54,7 +54,7 @@ class FormFindStage:
         relaxed = self.relaxed.mesh
         planar = self.planar.mesh
         return {
-            "schema": "fabshell.formfind/1",
+            "schema": "fabshell.shape.formfind/1",
             "name": self.shell.name,
             "source": self.shell.source,
             "parameters": {
@@ -95,9 +95,9 @@ def run_formfind(
 
     Refuses (:class:`InputError`) before any work when planar quads cannot
     stand on the shell's supports without lying flat
-    (:func:`~fabshell.formcheck.forced_to_ground`).
+    (:func:`~fabshell.shape.formcheck.forced_to_ground`).
     """
-    from .formcheck import forced_to_ground
+    from .shape.formcheck import forced_to_ground
 
     forced = forced_to_ground(shell.mesh)
     if forced.any:
@@ -165,16 +165,16 @@ def run_shell(
     """
     from dataclasses import replace
 
-    from .elements import BevelMode
+    from .cad.occ import OCCDesign
+    from .elements.hexahedra import BevelMode
+    from .elements.metrics import MIN_EDGE_RATIO, measure, vertex_gap_ratios
     from .errors import FormError, format_ids
-    from .formcheck import folded_in_plan, form_kept
-    from .metrics import MIN_EDGE_RATIO, measure, vertex_gap_ratios
-    from .occ import OCCDesign
-    from .optimize import minimax_bevels, optimize
+    from .optim.problem import minimax_bevels, optimize
     from .params import RunParameters
     from .search import MergeSearch
-    from .surface import build_design_surface
-    from .symmetry import detect_symmetry, symmetrize
+    from .shape.formcheck import folded_in_plan, form_kept
+    from .shape.surface import build_design_surface
+    from .shape.symmetry import detect_symmetry, symmetrize
 
     params = params or RunParameters()
     formfound = formfound or bool(shell.source.get("formfound"))
@@ -295,7 +295,7 @@ def run_shell(
     # final figures: solids from NumPy, distances on the OCCT surface and curves
     t = time.perf_counter()
     optimized = planar.with_vertices(x)
-    from .molds import build_molds
+    from .elements.molds import build_molds
 
     ms = build_molds(optimized, x, a, bevels, params.thickness_m, search.mode)
     d = occ.vertex_distances(x)

@@ -7,7 +7,7 @@ import functools
 import numpy as np
 import pytest
 
-from fabshell.inputs import load_case
+from fabshell.io.inputs import load_case
 from fabshell.pipeline import run_formfind
 
 

@@ -46,7 +46,7 @@ def digest(a) -> str:
 
 
 def fingerprint(case: str, params: dict) -> dict:
-    from fabshell.inputs import load_case
+    from fabshell.io.inputs import load_case
     from fabshell.params import RunParameters
     from fabshell.pipeline import run_shell
 

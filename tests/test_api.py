@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 import fabshell
-from fabshell import plans
 from fabshell.errors import InputError
-from fabshell.objio import write_obj
+from fabshell.io import plans
+from fabshell.io.obj import write_obj
 
 
 def test_run_takes_arrays_an_obj_or_a_case_and_the_package_is_written(tmp_path):

@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 from conftest import formfound
 
-from fabshell.cases import case_names, get_case
+from fabshell.core.mesh import VertexTag
 from fabshell.errors import InputError
-from fabshell.mesh import VertexTag
+from fabshell.io.cases import case_names, get_case
 
 EXPECTED_N = {
     "c1-912": 912,
@@ -71,10 +71,10 @@ def test_every_case_keeps_its_form_through_planarization_and_fairing(name):
     user's plan (its faces at supported corners shrink to 31-50 % of their
     form-found area: reported, not refused), no face is degenerate, and the
     pipeline would not refuse it."""
-    from fabshell.fairing import fair
-    from fabshell.formcheck import SHRUNK_AREA_RATIO, folded_in_plan, form_kept
-    from fabshell.inputs import load_case
-    from fabshell.metrics import MIN_EDGE_RATIO, vertex_gap_ratios
+    from fabshell.elements.metrics import MIN_EDGE_RATIO, vertex_gap_ratios
+    from fabshell.io.inputs import load_case
+    from fabshell.shape.fairing import fair
+    from fabshell.shape.formcheck import SHRUNK_AREA_RATIO, folded_in_plan, form_kept
 
     shell = load_case(name)
     stage = formfound(name)

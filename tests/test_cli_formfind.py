@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fabshell.cli import main
-from fabshell.objio import read_obj, read_vertex_ids, write_obj
+from fabshell.io.obj import read_obj, read_vertex_ids, write_obj
 
 
 def run(capsys, *argv):
@@ -32,7 +32,7 @@ def test_formfind_case_writes_meshes_and_json(tmp_path, capsys):
 
 
 def test_formfind_user_plan_with_supports(tmp_path, capsys):
-    from fabshell.cases import rect_grid
+    from fabshell.io.cases import rect_grid
 
     P, F = rect_grid(6, 4, 6.0, 4.0)
     obj = tmp_path / "plan.obj"

@@ -1,8 +1,8 @@
 import numpy as np
 from conftest import random_rotation
 
-from fabshell.clustering import cluster
-from fabshell.similarity import distances_to_centroids
+from fabshell.elements.clustering import cluster
+from fabshell.elements.similarity import distances_to_centroids
 
 
 def prototypes(rng, m):

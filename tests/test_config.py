@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from fabshell.cli import main
-from fabshell.config import read_config, run_values
-from fabshell.config import tomllib as _toml
-from fabshell.inputs import load_case
-from fabshell.mesh import VertexTag
-from fabshell.objio import read_obj
+from fabshell.core.mesh import VertexTag
+from fabshell.io.config import read_config, run_values
+from fabshell.io.config import tomllib as _toml
+from fabshell.io.inputs import load_case
+from fabshell.io.obj import read_obj
 from fabshell.params import PARAMETERS, RunParameters
 
 loads_toml = _toml.loads

@@ -4,12 +4,18 @@ import numpy as np
 import pytest
 from conftest import random_rotation
 
-from fabshell.clustering import Assignment
-from fabshell.elements import build_elements, fold_angles
-from fabshell.geometry import best_fit_planes
-from fabshell.mesh import QuadMesh
-from fabshell.metrics import contact_angles, contacts, face_planarity_of_solids, mold_fit, volumes
-from fabshell.molds import build_molds
+from fabshell.core.assignment import Assignment
+from fabshell.core.geometry import best_fit_planes
+from fabshell.core.mesh import QuadMesh
+from fabshell.elements.hexahedra import build_elements, fold_angles
+from fabshell.elements.metrics import (
+    contact_angles,
+    contacts,
+    face_planarity_of_solids,
+    mold_fit,
+    volumes,
+)
+from fabshell.elements.molds import build_molds
 from fabshell.params import Tolerances
 
 
@@ -94,7 +100,7 @@ def test_non_congruent_elements_are_measured(rng):
 
 
 def test_degenerate_faces_are_infeasible():
-    from fabshell.metrics import measure
+    from fabshell.elements.metrics import measure
 
     m = roof(0.2)
     a = Assignment.from_shifts(np.array([0, 1]), np.array([0, 0]), 2)
@@ -142,10 +148,10 @@ def test_degenerate_faces_are_infeasible():
 
 def test_folded_solid_is_caught_like_occt_does():
     """Large bevels on a small panel fold the top face: a positive volume, but not a solid."""
-    from fabshell.elements import build_elements
+    from fabshell.cad.export import make_solid
+    from fabshell.elements.hexahedra import build_elements
+    from fabshell.elements.metrics import folded_solids, volumes
     from fabshell.errors import BRepError
-    from fabshell.export import make_solid
-    from fabshell.metrics import folded_solids, volumes
 
     bottom = np.array([[[0, 0, 0], [0.3, 0, 0], [0.3, 0.3, 0], [0, 0.3, 0]]], float)
     fine = build_elements(bottom, 0.1, np.full((1, 4), 0.1)).vertices
@@ -162,9 +168,9 @@ def test_folded_solid_is_caught_like_occt_does():
 def test_folded_solids_agree_with_occt_on_random_elements():
     """The NumPy test of folded solids says exactly what OCCT's checker says, on random
     panels (some non-convex, some with short edges) with random bevels up to 1 rad."""
+    from fabshell.cad.export import make_solid
+    from fabshell.elements.metrics import folded_solids
     from fabshell.errors import BRepError
-    from fabshell.export import make_solid
-    from fabshell.metrics import folded_solids
 
     rng = np.random.default_rng(7)
     n = 250
@@ -189,9 +195,9 @@ def test_elements_numpy_accepts_are_valid_for_occt_near_coincident_vertices():
     every one the NumPy checks accept (edge ratio, not folded) is a valid OCCT solid,
     and the ones with no corner point at all raise DegenerateElementsError, never a
     bare LinAlgError."""
+    from fabshell.cad.export import make_solid
+    from fabshell.elements.metrics import MIN_EDGE_RATIO, edge_ratios, folded_solids
     from fabshell.errors import DegenerateElementsError
-    from fabshell.export import make_solid
-    from fabshell.metrics import MIN_EDGE_RATIO, edge_ratios, folded_solids
 
     rng = np.random.default_rng(11)
     square = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)

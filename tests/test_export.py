@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from fabshell.cli import main
+from fabshell.elements.metrics import volumes
 from fabshell.errors import BRepError
-from fabshell.metrics import volumes
 
 
 def box(a=2.0, b=1.0, t=0.1):
@@ -28,7 +28,7 @@ def box(a=2.0, b=1.0, t=0.1):
 def test_solid_from_8_vertices_is_valid_and_exact():
     from OCP.BRepCheck import BRepCheck_Analyzer
 
-    from fabshell.export import make_solid, solid_volume
+    from fabshell.cad.export import make_solid, solid_volume
 
     V = box()
     V[4:, 0] += [-0.01, 0.01, 0.01, -0.01]  # bevelled ends, still planar faces
@@ -140,7 +140,7 @@ def test_bom(c2_48_package):
 
 
 def test_iges_keeps_solids(c2_48_package):
-    from fabshell.inspection import _read_iges_solids
+    from fabshell.io.inspection import _read_iges_solids
 
     _, out, m = c2_48_package
     n, valid, vol = _read_iges_solids(out / "assembly.igs")

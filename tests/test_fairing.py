@@ -3,9 +3,9 @@
 import numpy as np
 from conftest import formfound
 
-from fabshell.fairing import TRIGGER_RAD, fair, orientations
-from fabshell.geometry import diagonal_distance
-from fabshell.mesh import VertexTag
+from fabshell.core.geometry import diagonal_distance
+from fabshell.core.mesh import VertexTag
+from fabshell.shape.fairing import TRIGGER_RAD, fair, orientations
 
 
 def test_fair_shell_is_not_touched():
@@ -50,7 +50,7 @@ def test_fairing_switched_off_keeps_the_shell_and_says_so():
 
 def test_no_fairing_option_reaches_the_parameters(tmp_path):
     from fabshell.cli import _run_parameters, build_parser
-    from fabshell.config import read_config, run_values
+    from fabshell.io.config import read_config, run_values
     from fabshell.params import RunParameters
 
     args = build_parser().parse_args(["run", "c2-48", "--no-fairing"])

@@ -2,10 +2,10 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from fabshell.cases import get_case, plan_mesh, rect_grid
+from fabshell.core.mesh import VertexTag
 from fabshell.errors import InputError
-from fabshell.formfind import FormFindOptions, form_find
-from fabshell.mesh import VertexTag
+from fabshell.io.cases import get_case, plan_mesh, rect_grid
+from fabshell.shape.formfind import FormFindOptions, form_find
 
 
 def mirror_permutation(v, axis):

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from fabshell.cases import rect_grid
+from fabshell.core.mesh import QuadMesh, VertexTag, orient_plan
 from fabshell.errors import InputError
-from fabshell.mesh import QuadMesh, VertexTag, orient_plan
+from fabshell.io.cases import rect_grid
 
 
 def grid(nx=3, ny=2):

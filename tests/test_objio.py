@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from fabshell.errors import InputError
-from fabshell.objio import read_obj, read_vertex_ids, tags_path, write_obj, write_tags
+from fabshell.io.obj import read_obj, read_vertex_ids, tags_path, write_obj, write_tags
 
 RHINO = """# Rhino
 mtllib shell.mtl

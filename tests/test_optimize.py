@@ -6,18 +6,19 @@ import numpy as np
 import pytest
 from conftest import formfound
 
-from fabshell.clustering import Assignment, cluster
-from fabshell.elements import BevelMode
-from fabshell.geometry import face_areas
-from fabshell.optimize import (
+from fabshell.core.assignment import Assignment
+from fabshell.core.geometry import face_areas
+from fabshell.elements.clustering import cluster
+from fabshell.elements.hexahedra import BevelMode
+from fabshell.optim.problem import (
     CongruenceProblem,
     InternalTolerances,
     OptimizeOptions,
     minimax_bevels,
     optimize,
 )
-from fabshell.surface import build_design_surface
-from fabshell.symmetry import detect_symmetry, symmetrize
+from fabshell.shape.surface import build_design_surface
+from fabshell.shape.symmetry import detect_symmetry, symmetrize
 
 TOL = InternalTolerances(
     feature_m=0.5e-3, planar_m=0.4e-3, surface_m=0.045, facing_rad=0.03, area_spread=0.004
@@ -188,9 +189,9 @@ def test_nlopt_phase_keeps_feasibility():
 def test_minimax_bevels_stay_near_the_bisectors():
     """The minimax LP has a null space (+d, -d along chains of contacts); its answer
     must be the one nearest the bisectors, never bevels driven to the bounds."""
-    from fabshell.metrics import folded_solids
-    from fabshell.molds import build_molds
-    from fabshell.optimize import _fold
+    from fabshell.elements.metrics import folded_solids
+    from fabshell.elements.molds import build_molds
+    from fabshell.optim.problem import _fold
 
     for name, k in (("c2-48", 11), ("c1-384", 100)):
         p = problem(name, k)
@@ -209,7 +210,7 @@ def test_start_bevels_are_the_least_squares_fit_nearest_the_bisectors():
     residual as a dense minimum-norm solve) and take the null space of the sums from
     the bisectors, whatever bevels the last state carried: a state whose bevels had
     drifted to +-1.2 rad starts the next problem within the fold angles."""
-    from fabshell.optimize import _fold
+    from fabshell.optim.problem import _fold
 
     p0 = problem("c1-384", 100)
     rng = np.random.default_rng(3)
@@ -233,7 +234,7 @@ def test_fold_guard_keeps_the_orbit_start_valid():
     """c1-512 has a planarized face with a 0.13 m edge between inward-leaning sides:
     its bisector bevels fold the top face (OCCT rejects the solid).  The search's
     start must use bevels that fold nothing and still meet the facing tolerance."""
-    from fabshell.metrics import folded_solids
+    from fabshell.elements.metrics import folded_solids
     from fabshell.params import RunParameters
     from fabshell.search import MergeSearch
 
@@ -269,7 +270,7 @@ def test_jacobian_pattern_is_reused_across_points_and_weights(rng):
 def test_fixed_pattern_matches_direct_assembly(rng):
     import scipy.sparse as sp
 
-    from fabshell.sparse import FixedPattern
+    from fabshell.core.sparse import FixedPattern
 
     m, n3, ny, nz = 40, 30, 12, 20
     B = sp.random(n3, ny, density=0.15, random_state=1, format="csr")
@@ -294,7 +295,7 @@ def test_pattern_ldl_solves_like_a_dense_solve_and_refactorises_on_one_pattern(r
     stays inside the union seen, a wider one when new entries appear."""
     import scipy.sparse as sp
 
-    from fabshell.sparse import PatternLDL
+    from fabshell.core.sparse import PatternLDL
 
     p = problem("c2-48", 9)
     z = p.initial_z()
@@ -336,7 +337,7 @@ def test_pattern_ldl_recognises_the_matrix_whose_diagonal_was_rewritten(rng):
     every solve is still exact."""
     import scipy.sparse as sp
 
-    from fabshell.sparse import PatternLDL
+    from fabshell.core.sparse import PatternLDL
 
     p = problem("c2-48", 9)
     J = p.jacobian(p.initial_z()).tocsr()
@@ -363,7 +364,7 @@ def test_pattern_ldl_writes_a_given_diagonal_into_an_unsorted_matrix(rng):
     replaced, one pattern lookup and one symbolic factorisation for all dampings."""
     import scipy.sparse as sp
 
-    from fabshell.sparse import PatternLDL
+    from fabshell.core.sparse import PatternLDL
 
     p = problem("c2-48", 9)
     J = p.jacobian(p.initial_z()).tocsr()
@@ -406,7 +407,7 @@ def test_levenberg_marquardt_with_an_unknown_no_residual_depends_on():
     matrix's pattern holds the diagonal all the same; the others converge as usual."""
     import scipy.sparse as sp
 
-    from fabshell.lsq import levenberg_marquardt
+    from fabshell.optim.lsq import levenberg_marquardt
 
     target = np.array([1.0, -2.0, 0.0, 3.0])
 
@@ -454,7 +455,7 @@ def test_pattern_ldl_hands_heavily_filled_factors_to_cholmod(rng):
     positive definite fails as QDLDL's failures do (RuntimeError)."""
     import scipy.sparse as sp
 
-    from fabshell.sparse import SUPERNODAL_FILL_PER_COLUMN, PatternLDL, cholmod_module
+    from fabshell.core.sparse import SUPERNODAL_FILL_PER_COLUMN, PatternLDL, cholmod_module
 
     assert cholmod_module() is not None, "scikit-sparse (the dev extra) is not installed"
     heavy, lap = _coupled_grid(rng)
@@ -525,14 +526,14 @@ def test_workers_forked_after_cholmod_factorise_with_cholmod():
     """A process that has refactorised a heavy sequence with CHOLMOD (OpenMP
     regions) and then forks, as the search forks its workers, leaves the
     worker able to do the same: GNU libgomp's pool stays with the helper
-    thread (:func:`fabshell.sparse.off_main_thread`), not with the forking
+    thread (:func:`fabshell.core.sparse.off_main_thread`), not with the forking
     thread (it hung in ``cholmod_super_numeric``: the second plan run in one
     Python process)."""
     import multiprocessing as mp
 
     import scipy.sparse as sp
 
-    from fabshell.sparse import PatternLDL, cholmod_module
+    from fabshell.core.sparse import PatternLDL, cholmod_module
 
     assert cholmod_module() is not None, "scikit-sparse (the dev extra) is not installed"
     m = 20  # a 3-D grid Laplacian: supernodes large enough for OpenMP regions
@@ -555,7 +556,7 @@ def test_workers_forked_after_cholmod_factorise_with_cholmod():
 
 
 def _factor_twice_with_cholmod(A) -> None:
-    from fabshell.sparse import PatternLDL
+    from fabshell.core.sparse import PatternLDL
 
     ldl = PatternLDL()
     ldl.factor(A)

@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 from conftest import formfound
 
-from fabshell.cases import case_names
-from fabshell.geometry import diagonal_distance, diagonal_distance_grad
-from fabshell.mesh import VertexTag
+from fabshell.core.geometry import diagonal_distance, diagonal_distance_grad
+from fabshell.core.mesh import VertexTag
+from fabshell.io.cases import case_names
 
 
 def independent_planarity(P):

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from fabshell.cli import main
-from fabshell.colours import cluster_colours
-from fabshell.progress import Progress
+from fabshell.core.colours import cluster_colours
+from fabshell.core.progress import Progress
 
 IMAGES = {
     "clusters_top.png": (700, 900),
@@ -161,7 +161,7 @@ def test_search_curves_of_several_paths_join_only_the_answers_path(c2_48_package
     only, and a manifest with paths is drawn."""
     import copy
 
-    from fabshell import report
+    from fabshell.io import report
 
     def rec(k, feasible, v, note):
         return {"k": k, "feasible": feasible, "metrics": {"congruence_error_mm": v}, "note": note}

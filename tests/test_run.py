@@ -8,7 +8,7 @@ from scipy.interpolate import NdBSpline
 from scipy.optimize import least_squares
 
 from fabshell.cli import main
-from fabshell.objio import read_obj
+from fabshell.io.obj import read_obj
 
 
 @pytest.fixture(scope="module")
@@ -41,7 +41,7 @@ def tet_volume(V):
 def test_run_writes_a_feasible_package(pkg):
     code, out, m = pkg
     assert code == 0
-    assert m["schema"] == "fabshell.manifest/1" and m["units"] == "m"
+    assert m["schema"] == "fabshell.io.manifest/1" and m["units"] == "m"
     assert m["feasible"] and m["N"] == 48
     assert m["k"] <= 12  # never more sets than symmetry orbits (N/g)
     assert len(m["clusters"]) == m["k"] and len(m["elements"]) == 48

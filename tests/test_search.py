@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 from conftest import formfound
 
-from fabshell.metrics import VertexMetrics
+from fabshell.elements.metrics import VertexMetrics
 from fabshell.params import RunParameters
 from fabshell.search import MergeSearch, Stop
-from fabshell.surface import build_design_surface
-from fabshell.symmetry import detect_symmetry, symmetrize
+from fabshell.shape.surface import build_design_surface
+from fabshell.shape.symmetry import detect_symmetry, symmetrize
 
 
 def _search(workers: int, case: str = "c2-48", **params) -> MergeSearch:
@@ -585,7 +585,7 @@ def test_the_guarded_least_squares_keeps_merges_the_default_loses():
     the fallback ends at a point that misses them."""
     from dataclasses import replace
 
-    from fabshell.optimize import excess, optimize
+    from fabshell.optim.problem import excess, optimize
 
     s, st = _walked_c2_192(12)
     assert st.k == 36

@@ -3,7 +3,7 @@ from conftest import random_rotation
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fabshell.similarity import best_alignment, similarity
+from fabshell.elements.similarity import best_alignment, similarity
 
 
 def planar_quad(rng):

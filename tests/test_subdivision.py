@@ -2,9 +2,9 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fabshell.cases import get_case, plan_mesh, rect_grid
-from fabshell.mesh import QuadMesh, VertexTag
-from fabshell.subdivision import subdivide
+from fabshell.core.mesh import QuadMesh, VertexTag
+from fabshell.io.cases import get_case, plan_mesh, rect_grid
+from fabshell.shape.subdivision import subdivide
 
 
 @settings(max_examples=15, deadline=None)

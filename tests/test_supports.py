@@ -3,9 +3,9 @@ import json
 import numpy as np
 import pytest
 
-from fabshell.cases import plan_mesh, rect_grid
 from fabshell.errors import InputError
-from fabshell.supports import support_mask
+from fabshell.io.cases import plan_mesh, rect_grid
+from fabshell.io.supports import support_mask
 
 
 @pytest.fixture

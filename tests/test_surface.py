@@ -6,7 +6,12 @@ import pytest
 from conftest import formfound
 from scipy.interpolate import make_interp_spline
 
-from fabshell.surface import BoundaryCurve, CurvePieces, build_design_surface, fit_height_surface
+from fabshell.shape.surface import (
+    BoundaryCurve,
+    CurvePieces,
+    build_design_surface,
+    fit_height_surface,
+)
 
 
 @pytest.fixture(scope="module")
@@ -109,7 +114,7 @@ def test_curve_pieces_open_and_closed_curves(rng):
 def test_foot_points_agree_with_occt(design, rng):
     """Distances of moved vertices to their targets (surface or boundary curve): NumPy's
     fast queries against OCCT's extrema on the exact B-rep surface and curves."""
-    from fabshell.occ import OCCDesign
+    from fabshell.cad.occ import OCCDesign
 
     v = formfound("c2-192").planar.mesh.vertices
     x = v + rng.normal(0, 0.02, v.shape)

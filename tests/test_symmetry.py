@@ -2,11 +2,11 @@ import numpy as np
 import pytest
 from conftest import formfound, random_rotation
 
-from fabshell.cases import case_names, get_case
-from fabshell.mesh import QuadMesh
-from fabshell.optimize import optimization_free_mask
-from fabshell.similarity import similarity
-from fabshell.symmetry import SymmetricParam, detect_symmetry, symmetrize
+from fabshell.core.mesh import QuadMesh
+from fabshell.elements.similarity import similarity
+from fabshell.io.cases import case_names, get_case
+from fabshell.optim.problem import optimization_free_mask
+from fabshell.shape.symmetry import SymmetricParam, detect_symmetry, symmetrize
 
 SPEC_G = {
     "c1-912": 2,

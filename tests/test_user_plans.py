@@ -1,6 +1,6 @@
 """The plans a new user draws first: refused with the reason, or a package inspect passes.
 
-Every row of the corpus (fabshell.bench_plans.MATRIX) runs through the CLI as a
+Every row of the corpus (fabshell.bench.plans.MATRIX) runs through the CLI as a
 user runs it and its package is read back by inspect (OCCT); the kernels behind
 the refusals (forced_to_ground, form_kept, the mesh repairs) are checked on
 their own against hand-computed cases.
@@ -13,15 +13,15 @@ import json
 import numpy as np
 import pytest
 
-from fabshell import plans
-from fabshell.bench_plans import MATRIX, PlanRun, run_plan
+from fabshell.bench.plans import MATRIX, PlanRun, run_plan
+from fabshell.core.hygiene import repair, unify_winding
+from fabshell.core.mesh import QuadMesh, VertexTag
+from fabshell.elements.metrics import MIN_EDGE_RATIO, edge_ratios, vertex_gap_ratios
 from fabshell.errors import InputError
-from fabshell.formcheck import folded_in_plan, forced_to_ground, form_kept, release_corners
-from fabshell.hygiene import repair, unify_winding
-from fabshell.inputs import load_case, load_mesh_file
-from fabshell.mesh import QuadMesh, VertexTag
-from fabshell.metrics import MIN_EDGE_RATIO, edge_ratios, vertex_gap_ratios
-from fabshell.objio import write_obj
+from fabshell.io import plans
+from fabshell.io.inputs import load_case, load_mesh_file
+from fabshell.io.obj import write_obj
+from fabshell.shape.formcheck import folded_in_plan, forced_to_ground, form_kept, release_corners
 
 
 def _obj(tmp_path, name, P, F):

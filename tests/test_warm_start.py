@@ -8,11 +8,11 @@ import pytest
 from conftest import formfound
 
 from fabshell.cli import main
-from fabshell.manifest import load_manifest, warm_start_from_manifest
+from fabshell.io.manifest import load_manifest, warm_start_from_manifest
 from fabshell.params import RunParameters
 from fabshell.search import MergeSearch, WarmStart
-from fabshell.surface import build_design_surface
-from fabshell.symmetry import detect_symmetry, symmetrize
+from fabshell.shape.surface import build_design_surface
+from fabshell.shape.symmetry import detect_symmetry, symmetrize
 
 
 @pytest.fixture(scope="module")

@@ -10,8 +10,8 @@ Strategy -- merge from the symmetry orbits, with warm starts:
    shape (a k-d tree on edge-length and diagonal descriptors over the four
    cyclic correspondences); a batch of disjoint pairs, nearest first, is
    merged at once and the geometry re-optimized from the last feasible one
-   (:func:`fabshell.optimize.optimize`).  If every tolerance then holds --
-   measured on the solids by :mod:`fabshell.metrics` -- the batch is kept and
+   (:func:`fabshell.optim.problem.optimize`).  If every tolerance then holds --
+   measured on the solids by :mod:`fabshell.elements.metrics` -- the batch is kept and
    the next one is twice as large; if not, the merged sets where the
    violations are (or half the batch) are split again and the rest retried.
    A pair that fails alone is not tried again in this pass.

@@ -6,16 +6,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..clustering import Assignment
-from ..elements import BevelMode
-from ..geometry import face_areas
-from ..mesh import QuadMesh
-from ..metrics import Metrics, VertexMetrics, measure, measure_vertices
-from ..molds import MoldSet, build_molds
-from ..optimize import CongruenceProblem, InternalTolerances, OptimizeOptions, minimax_bevels
+from ..core.assignment import Assignment
+from ..core.geometry import face_areas
+from ..core.mesh import QuadMesh
+from ..elements.hexahedra import BevelMode
+from ..elements.metrics import Metrics, VertexMetrics, measure, measure_vertices
+from ..elements.molds import MoldSet, build_molds
+from ..optim.problem import CongruenceProblem, InternalTolerances, OptimizeOptions, minimax_bevels
 from ..params import RunParameters
-from ..surface import DesignSurface
-from ..symmetry import Symmetry
+from ..shape.surface import DesignSurface
+from ..shape.symmetry import Symmetry
 from .state import SearchState
 
 
@@ -157,8 +157,8 @@ class ShellEvaluator:
         move, their mold features are free, every other set keeps its shape.
         """
         if self._symmetric_param is None:
-            from ..optimize import optimization_free_mask
-            from ..symmetry import SymmetricParam
+            from ..optim.problem import optimization_free_mask
+            from ..shape.symmetry import SymmetricParam
 
             self._symmetric_param = SymmetricParam(
                 self.sym, optimization_free_mask(self.mesh), proper_only=not self.mirror
@@ -212,7 +212,7 @@ class ShellEvaluator:
         vertex_part: tuple | None = None,
     ) -> tuple[Metrics | None, np.ndarray | None]:
         """Metrics of ``x`` with the bevels that minimise its largest facing deviation,
-        and those bevels: the minimax LP (:func:`fabshell.optimize.minimax_bevels`,
+        and those bevels: the minimax LP (:func:`fabshell.optim.problem.minimax_bevels`,
         fold-guarded, nearest the bisectors), ~0.1 s at N = 768.
 
         The fallback for bevels that fold solids (:meth:`measure_unfolded`) and for

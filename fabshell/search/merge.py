@@ -18,12 +18,13 @@ from dataclasses import replace
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..clustering import Assignment
-from ..elements import BevelMode
+from ..core.assignment import Assignment
+from ..core.mesh import QuadMesh
+from ..core.progress import call
+from ..elements.hexahedra import BevelMode
+from ..elements.metrics import Metrics, VertexMetrics
 from ..errors import InputError, format_ids
-from ..mesh import QuadMesh
-from ..metrics import Metrics, VertexMetrics
-from ..optimize import (
+from ..optim.problem import (
     CongruenceProblem,
     OptimizeOptions,
     excess,
@@ -31,9 +32,8 @@ from ..optimize import (
     optimize,
 )
 from ..params import RunParameters
-from ..progress import call
-from ..surface import DesignSurface
-from ..symmetry import Symmetry
+from ..shape.surface import DesignSurface
+from ..shape.symmetry import Symmetry
 from . import workers
 from .evaluator import ShellEvaluator
 from .state import (
@@ -1339,7 +1339,7 @@ class MergeSearch:
 
     def _resolve(self, st: SearchState, c):
         """The pair with the best correspondence between its two sets in ``st``."""
-        from ..similarity import best_alignment
+        from ..elements.similarity import best_alignment
 
         C = self._set_shapes(st)
         a, b = st.orbit_label[c.orbit_a], st.orbit_label[c.orbit_b]

@@ -8,9 +8,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..clustering import Assignment
-from ..metrics import Metrics
-from ..molds import MoldSet
+from ..core.assignment import Assignment
+from ..elements.metrics import Metrics
+from ..elements.molds import MoldSet
 
 
 class Candidate(NamedTuple):

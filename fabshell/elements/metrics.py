@@ -1,0 +1,392 @@
+"""Every metric of SPEC section 7, computed from element vertices alone.
+
+Nothing here knows how the geometry was optimized: the inputs are the
+elements' 8 vertices, the molds' 8 vertices, which mold each element uses
+(and with which vertex correspondence), the mesh, and distances to the
+design surface measured by the caller (OCCT for reported figures).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.geometry import (
+    apply_rigid,
+    cross,
+    diagonal_distance,
+    face_areas,
+    face_orientation,
+    kabsch,
+)
+from ..core.mesh import QuadMesh
+
+# Non-degeneracy (SPEC §7): each face keeps at least this share of its
+# planarized area, and turns at most this far from the design surface's normal.
+MIN_AREA_RATIO = 0.5
+MAX_ORIENTATION_RAD = 0.5
+# ... and no edge shorter than this share of its face's longest edge: two
+# (nearly) coincident vertices make a triangle posing as a quad, which OCCT
+# rejects as a solid.  The built-in cases' smallest share is 0.16 (c1-512).
+MIN_EDGE_RATIO = 0.05
+
+
+def edge_ratios(P: np.ndarray) -> np.ndarray:
+    """``(f,)``: shortest over longest edge of each face, ``P`` ``(f, 4, 3)``."""
+    e = np.linalg.norm(P - np.roll(P, -1, axis=1), axis=2)
+    return e.min(axis=1) / np.maximum(e.max(axis=1), 1e-300)
+
+
+def vertex_gap_ratios(P: np.ndarray) -> np.ndarray:
+    """``(f,)``: the shortest distance between two of a face's four vertices (its
+    edges and its diagonals) over its longest edge, ``P`` ``(f, 4, 3)``.  Under
+    :data:`MIN_EDGE_RATIO` the quad is a triangle (two vertices nearly one) or
+    a sliver folded onto a diagonal."""
+    e = np.linalg.norm(P - np.roll(P, -1, axis=1), axis=2)
+    d = np.linalg.norm(P[:, :2] - P[:, 2:], axis=2)
+    return np.minimum(e.min(axis=1), d.min(axis=1)) / np.maximum(e.max(axis=1), 1e-300)
+
+
+# Faces of an element, outward, as vertex indices into its 8 vertices
+# (bottom 0-3, top 4-7; the bottom runs counter-clockwise about the outward
+# normal n, so the bottom face is reversed).
+HEXA_FACES = np.array(
+    [[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]]
+)
+
+
+def volumes(V: np.ndarray) -> np.ndarray:
+    """``(N,)`` volumes of solids with 8 vertices ``(N, 8, 3)`` and planar faces, m^3.
+
+    Divergence theorem over the six faces (each split into two triangles),
+    exact for planar faces.
+    """
+    F = V[:, HEXA_FACES]  # (N, 6, 4, 3)
+    a, b, c, d = F[:, :, 0], F[:, :, 1], F[:, :, 2], F[:, :, 3]
+    t1 = np.einsum("nfi,nfi->nf", a, cross(b, c))
+    t2 = np.einsum("nfi,nfi->nf", a, cross(c, d))
+    return (t1 + t2).sum(axis=1) / 6.0
+
+
+def side_face_normals(V: np.ndarray) -> np.ndarray:
+    """``(N, 4, 3)`` outward unit normals of the side faces (b_j, b_j+1, t_j+1, t_j)."""
+    b, t = V[:, :4], V[:, 4:]
+    b1, t1 = np.roll(b, -1, axis=1), np.roll(t, -1, axis=1)
+    n = cross(t1 - b, t - b1)
+    return n / np.linalg.norm(n, axis=2, keepdims=True)
+
+
+def face_planarity_of_solids(V: np.ndarray) -> np.ndarray:
+    """``(N,)`` largest diagonal distance over the six faces of each solid, metres."""
+    F = V[:, HEXA_FACES].reshape(-1, 4, 3)
+    return np.abs(diagonal_distance(F)).reshape(len(V), 6).max(axis=1)
+
+
+def folded_solids(V: np.ndarray) -> np.ndarray:
+    """``(N,) bool``: solids with a self-intersecting or inside-out face.
+
+    A face (in its outward vertex order) is self-intersecting -- a bow-tie --
+    when two or more of its corners turn against its vector area
+    (``(e_j x e_j+1) . a <= 0``); one such corner is a simple non-convex quad,
+    which is a valid face.  It is inside out when its vector area points into the
+    solid (judged against the element's normal, not its centroid, which a
+    non-convex element can put on the wrong side).  Large bevels on a panel with a short edge make the top edge turn
+    round: the side face through it becomes a bow-tie and the top face may turn
+    inside out.  Such a solid can still have a positive divergence-theorem
+    volume, but OCCT's checker rejects it.
+    """
+    F = V[:, HEXA_FACES]  # (N, 6, 4, 3)
+    e = np.roll(F, -1, axis=2) - F  # edge j: v_j -> v_j+1
+    a = cross(F[:, :, 2] - F[:, :, 0], F[:, :, 3] - F[:, :, 1])  # 2 x vector area
+    turn = np.einsum("nfjc,nfc->nfj", cross(e, np.roll(e, -1, axis=2)), a)
+    scale = np.einsum("nfc,nfc->nf", a, a)[..., None]
+    bow_tie = np.sum(turn <= 1e-9 * scale, axis=2) >= 2
+    # the direction each face must face: -n (bottom), +n (top), and for side j the
+    # outward in-plane normal of bottom edge j, t_j x n (bevels stay below 90 degrees)
+    b = V[:, :4]
+    n = cross(b[:, 2] - b[:, 0], b[:, 3] - b[:, 1])
+    t = np.roll(b, -1, axis=1) - b
+    want = np.concatenate([-n[:, None], n[:, None], cross(t, n[:, None, :])], axis=1)
+    inside_out = np.einsum("nfc,nfc->nf", a, want) <= 0
+    return np.any(bow_tie | inside_out, axis=1)
+
+
+def contacts(mesh: QuadMesh) -> np.ndarray:
+    """``(c, 4) int``: ``(face a, side a, face b, side b)`` for every interior edge once."""
+    ef, es = mesh.edge_faces, mesh.edge_sides
+    inner = ef[:, 1] >= 0
+    return np.column_stack([ef[inner, 0], es[inner, 0], ef[inner, 1], es[inner, 1]])
+
+
+def contact_angles(V: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """``(c,)`` angle between the two contacting side faces of each contact, radians."""
+    s = side_face_normals(V)
+    sa = s[pairs[:, 0], pairs[:, 1]]
+    sb = s[pairs[:, 2], pairs[:, 3]]
+    cos = np.clip(-np.einsum("ij,ij->i", sa, sb), -1.0, 1.0)
+    # arccos loses precision near 0: use the cross product's length as well
+    sin = np.linalg.norm(cross(sa, -sb), axis=1)
+    return np.arctan2(sin, cos)
+
+
+def mold_fit(target: np.ndarray, cluster: np.ndarray, molds: np.ndarray, points=slice(None)):
+    """Best proper rigid motion of each element's mold onto the element.
+
+    ``target (N, 8, 3)``: element vertices in mold order; ``points``: which of
+    the 8 to fit and measure (all for solids; the bottom 4 for outlines).
+    Returns ``(R (N, 3, 3), t (N, 3), error (N,))``: ``error`` is the largest
+    distance between corresponding vertices after the fit, metres.
+    """
+    target = target[:, points]
+    M = molds[cluster][:, points]
+    R, t = kabsch(M, target)
+    err = np.linalg.norm(apply_rigid(R, t, M) - target, axis=2).max(axis=1)
+    return R, t, err
+
+
+def volume_spread(vol: np.ndarray, cluster: np.ndarray, k: int) -> np.ndarray:
+    """``(k,)``: the paper's similarity error per cluster, (V_max - V_mean) / V_mean."""
+    vmax = np.full(k, -np.inf)
+    np.maximum.at(vmax, cluster, vol)
+    mean = np.bincount(cluster, vol, k) / np.maximum(np.bincount(cluster, minlength=k), 1)
+    return (vmax - mean) / mean
+
+
+@dataclass(frozen=True)
+class MetricValue:
+    value: float
+    tolerance: float | None
+    unit: str
+
+    @property
+    def passed(self) -> bool:
+        return self.tolerance is None or bool(self.value <= self.tolerance)
+
+    def to_dict(self) -> dict:
+        return {
+            "value": self.value,
+            "tolerance": self.tolerance,
+            "unit": self.unit,
+            "pass": self.passed,
+        }
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """The metrics of SPEC section 7, each with its tolerance (None: reported only)."""
+
+    volume_spread: MetricValue
+    congruence_error_mm: MetricValue
+    facing_deviation_rad: MetricValue
+    joint_gap_mm: MetricValue
+    surface_deviation_m: MetricValue
+    chord_deviation_m: MetricValue
+    planarity_mm: MetricValue
+    orientation_rad: MetricValue
+    area_ratio_min: float
+    per_element_congruence_mm: np.ndarray
+    per_cluster_volume_spread: np.ndarray
+    folded_solids: int = 0
+    edge_ratio_min: float = 1.0
+
+    @property
+    def degenerate(self) -> bool:
+        """Faces flipped away from the surface normal or shrunk below half their area,
+        or solids with a folded face (see :func:`folded_solids`)."""
+        return not (
+            self.orientation_rad.passed
+            and self.area_ratio_min >= MIN_AREA_RATIO
+            and self.edge_ratio_min >= MIN_EDGE_RATIO
+            and self.folded_solids == 0
+        )
+
+    @property
+    def feasible(self) -> bool:
+        return all(m.passed for m in self.tolerance_metrics().values()) and not self.degenerate
+
+    def tolerance_metrics(self) -> dict[str, MetricValue]:
+        return {
+            "volume_spread": self.volume_spread,
+            "congruence_error_mm": self.congruence_error_mm,
+            "facing_deviation_rad": self.facing_deviation_rad,
+            "surface_deviation_m": self.surface_deviation_m,
+            "planarity_mm": self.planarity_mm,
+        }
+
+    def failing(self) -> list[str]:
+        bad = [k for k, m in self.tolerance_metrics().items() if not m.passed]
+        if self.degenerate:
+            bad.append("degenerate faces")
+        return bad
+
+    def most_missed(self) -> str | None:
+        """The failing tolerance with the largest value / tolerance (None: all met)."""
+        ratio = {
+            k: m.value / m.tolerance
+            for k, m in self.tolerance_metrics().items()
+            if not m.passed and m.tolerance
+        }
+        return max(ratio, key=ratio.get) if ratio else None
+
+    def to_dict(self) -> dict:
+        d = {
+            name: getattr(self, name).to_dict()
+            for name in (
+                "volume_spread",
+                "congruence_error_mm",
+                "facing_deviation_rad",
+                "joint_gap_mm",
+                "surface_deviation_m",
+                "chord_deviation_m",
+                "planarity_mm",
+            )
+        }
+        d["non_degenerate"] = {
+            "orientation_max_rad": self.orientation_rad.value,
+            "orientation_tolerance_rad": self.orientation_rad.tolerance,
+            "area_ratio_min": self.area_ratio_min,
+            "area_ratio_tolerance": MIN_AREA_RATIO,
+            "edge_ratio_min": self.edge_ratio_min,
+            "edge_ratio_tolerance": MIN_EDGE_RATIO,
+            "folded_solids": self.folded_solids,
+            "pass": not self.degenerate,
+        }
+        return d
+
+    def values(self) -> dict[str, float]:
+        return {k: v["value"] for k, v in self.to_dict().items() if "value" in v}
+
+
+@dataclass(frozen=True)
+class VertexMetrics:
+    """The metrics of SPEC section 7 that depend on the mesh vertices alone, not on
+    the bevels or the molds: surface deviation, planarity, and the faces'
+    orientation and area (non-degeneracy).  No choice of bevels changes them,
+    so a geometry that fails one of them fails whatever its solids."""
+
+    surface_deviation_m: MetricValue
+    planarity_mm: MetricValue
+    orientation_rad: MetricValue
+    area_ratio_min: float
+    edge_ratio_min: float = 1.0
+
+    def failing(self) -> list[str]:
+        bad = [
+            name
+            for name in ("surface_deviation_m", "planarity_mm")
+            if not getattr(self, name).passed
+        ]
+        if (
+            not self.orientation_rad.passed
+            or self.area_ratio_min < MIN_AREA_RATIO
+            or self.edge_ratio_min < MIN_EDGE_RATIO
+        ):
+            bad.append("degenerate faces")
+        return bad
+
+    def values(self) -> dict[str, float]:
+        return {
+            "surface_deviation_m": self.surface_deviation_m.value,
+            "planarity_mm": self.planarity_mm.value,
+            "orientation_max_rad": self.orientation_rad.value,
+            "area_ratio_min": self.area_ratio_min,
+            "edge_ratio_min": self.edge_ratio_min,
+        }
+
+    def most_missed(self) -> str | None:
+        """The failing tolerance with the largest value / tolerance; "degenerate
+        faces" when only the faces' orientation or area fails; None: all met."""
+        ratio = {
+            name: m.value / m.tolerance
+            for name, m in (
+                ("surface_deviation_m", self.surface_deviation_m),
+                ("planarity_mm", self.planarity_mm),
+            )
+            if not m.passed and m.tolerance
+        }
+        if ratio:
+            return max(ratio, key=ratio.get)
+        return "degenerate faces" if self.failing() else None
+
+
+def measure_vertices(
+    mesh: QuadMesh,
+    vertex_distance_m: np.ndarray,
+    surface_normals_at_centroids: np.ndarray,
+    reference_areas: np.ndarray,
+    tolerances,
+) -> VertexMetrics:
+    """The vertex-only metrics (:class:`VertexMetrics`) of ``mesh``'s geometry;
+    arguments as for :func:`measure`."""
+    P = mesh.face_points()
+    planarity = np.abs(diagonal_distance(P))
+    orient = face_orientation(P, surface_normals_at_centroids)
+    area_ratio = face_areas(P) / reference_areas
+    return VertexMetrics(
+        surface_deviation_m=MetricValue(float(vertex_distance_m.max()), tolerances.surface_m, "m"),
+        planarity_mm=MetricValue(float(planarity.max() * 1e3), tolerances.planar_mm, "mm"),
+        orientation_rad=MetricValue(float(orient.max()), MAX_ORIENTATION_RAD, "rad"),
+        area_ratio_min=float(area_ratio.min()),
+        edge_ratio_min=float(edge_ratios(P).min()),
+    )
+
+
+def measure(
+    mesh: QuadMesh,
+    element_vertices: np.ndarray,
+    assignment,
+    mold_vertices: np.ndarray,
+    vertex_distance_m: np.ndarray,
+    chord_distance_m: np.ndarray,
+    surface_normals_at_centroids: np.ndarray,
+    reference_areas: np.ndarray,
+    tolerances,
+    thickness_m: float,
+    outline_only: bool = False,
+) -> Metrics:
+    """All metrics from the final geometry.
+
+    ``assignment``: a :class:`~fabshell.core.assignment.Assignment` (cluster and
+    vertex correspondence of every element); ``outline_only``: measure the
+    congruence on the bottom (panel outline) vertices, as for ``exact``
+    bevels where only the outline repeats.
+    ``vertex_distance_m (n,)``: each mesh vertex's distance to its design
+    target (surface, or boundary curve); ``chord_distance_m``: distances of
+    edge midpoints and face centroids to the surface;
+    ``surface_normals_at_centroids (N, 3)``; ``reference_areas (N,)``: face
+    areas after planarization; ``tolerances``: a
+    :class:`~fabshell.params.Tolerances`.
+    """
+    V = element_vertices
+    cluster = assignment.labels
+    k = int(mold_vertices.shape[0])
+    vol = volumes(V)
+    spread = volume_spread(vol, cluster, k)
+    pts = slice(0, 4) if outline_only else slice(None)
+    _, _, cong = mold_fit(assignment.to_mold_order(V), cluster, mold_vertices, pts)
+    pairs = contacts(mesh)
+    ang = contact_angles(V, pairs) if len(pairs) else np.zeros(0)
+    vm = measure_vertices(
+        mesh, vertex_distance_m, surface_normals_at_centroids, reference_areas, tolerances
+    )
+    tol = tolerances
+    return Metrics(
+        volume_spread=MetricValue(float(spread.max()), tol.volume_spread, "1"),
+        congruence_error_mm=MetricValue(float(cong.max() * 1e3), tol.congruence_mm, "mm"),
+        facing_deviation_rad=MetricValue(
+            float(ang.max() / 2 if ang.size else 0.0), tol.facing_rad, "rad"
+        ),
+        joint_gap_mm=MetricValue(
+            float(thickness_m * np.tan(ang.max()) * 1e3 if ang.size else 0.0), None, "mm"
+        ),
+        surface_deviation_m=vm.surface_deviation_m,
+        chord_deviation_m=MetricValue(float(chord_distance_m.max()), None, "m"),
+        planarity_mm=vm.planarity_mm,
+        orientation_rad=vm.orientation_rad,
+        area_ratio_min=vm.area_ratio_min,
+        edge_ratio_min=vm.edge_ratio_min,
+        per_element_congruence_mm=cong * 1e3,
+        per_cluster_volume_spread=spread,
+        folded_solids=int(np.count_nonzero(folded_solids(V))),
+    )

@@ -1,0 +1,102 @@
+"""Elements of an optimized mesh, the master solid (mold) of each cluster, and the
+rigid motion that places a mold onto each of its elements.
+
+The mold of a cluster is built the same way as an element (:mod:`fabshell.elements.hexahedra`)
+from the cluster's mean panel: the generalised-Procrustes mean of its members'
+bottom quads in slot order, projected onto its best-fit plane so that it is
+exactly planar, with the cluster's slot bevels.  It is stored in its own frame
+(bottom face on XY, normal +z, the bottom's area centroid at the origin, edge
+0 along +x).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.assignment import Assignment
+from ..core.geometry import apply_rigid, best_fit_planes, kabsch, project_to_planes, rigid_matrix
+from ..core.mesh import QuadMesh
+from .hexahedra import BevelMode, Elements, build_elements, exact_bevels, mold_frames
+
+
+@dataclass(frozen=True)
+class MoldSet:
+    """``molds (k, 8, 3)`` in their frames; ``bevels (k, 4)`` per slot;
+    ``transforms (N, 4, 4)`` mapping each element's mold (in mold vertex order)
+    onto the element; ``elements`` the solids of all faces."""
+
+    elements: Elements
+    molds: np.ndarray
+    bevels: np.ndarray
+    transforms: np.ndarray
+    assignment: Assignment
+    bevel_mode: BevelMode
+
+    def element_vertices_in_mold_order(self) -> np.ndarray:
+        return self.assignment.to_mold_order(self.elements.vertices)
+
+
+def face_bevels(
+    mesh: QuadMesh, a: Assignment, slot_bevels: np.ndarray, mode: BevelMode, x=None
+) -> np.ndarray:
+    """``(N, 4)`` bevel of each face side (face order) for a bevel mode."""
+    mode = BevelMode(mode)
+    if mode is BevelMode.PRISM:
+        return np.zeros((len(a.labels), 4))
+    if mode is BevelMode.EXACT:
+        m = mesh if x is None else mesh.with_vertices(x)
+        _, n = best_fit_planes(m.face_points())
+        return exact_bevels(m, n)
+    return slot_bevels[a.labels[:, None], a.side_slot()]
+
+
+def procrustes_means(P: np.ndarray, labels: np.ndarray, k: int, iterations: int = 8) -> np.ndarray:
+    """Mean shape ``(k, p, 3)`` of the point sets ``P (m, p, 3)`` of each label (generalised
+    Procrustes, all labels at once): align every set to its label's mean, average, repeat."""
+    first = np.zeros(k, np.int64)
+    first[labels[::-1]] = np.arange(len(labels))[::-1]
+    mean = P[first].copy()
+    counts = np.bincount(labels, minlength=k).astype(float)
+    for _ in range(iterations):
+        R, t = kabsch(P, mean[labels])
+        A = apply_rigid(R, t, P)
+        new = np.zeros_like(mean)
+        np.add.at(new, labels, A)
+        new /= counts[:, None, None]
+        done = np.max(np.abs(new - mean)) < 1e-12
+        mean = new
+        if done:
+            break
+    return mean
+
+
+def build_molds(
+    mesh: QuadMesh,
+    x: np.ndarray,
+    a: Assignment,
+    slot_bevels: np.ndarray,
+    thickness_m: float,
+    bevel_mode: BevelMode,
+) -> MoldSet:
+    """Elements of the mesh with vertices ``x``, molds of the clusters, and placements."""
+    bevel_mode = BevelMode(bevel_mode)
+    P = x[mesh.faces]
+    fb = face_bevels(mesh, a, slot_bevels, bevel_mode, x)
+    elements = build_elements(P, thickness_m, fb)
+    k = a.k
+    # mean panel per cluster in slot order; flipped members (prism only) are
+    # mirror-ordered copies turned over, still congruent as planar outlines
+    bottoms = np.take_along_axis(elements.bottom, a.perm[..., None], axis=1)
+    mean = procrustes_means(bottoms, a.labels, k)
+    cen, nrm = best_fit_planes(mean)
+    mean = project_to_planes(mean, cen, nrm)
+    mold_bevels = slot_bevels if bevel_mode is BevelMode.MOLD else np.zeros((k, 4))
+    solid = build_elements(mean, thickness_m, mold_bevels)
+    R, t = mold_frames(solid.bottom)
+    molds = np.einsum("kij,kpj->kpi", R, solid.vertices) + t[:, None, :]
+    target = a.to_mold_order(elements.vertices)
+    R, t = kabsch(molds[a.labels], target)
+    transforms = rigid_matrix(R, t)
+    return MoldSet(elements, molds, mold_bevels, transforms, a, bevel_mode)
