@@ -169,7 +169,7 @@ def run_shell(
     from .elements.hexahedra import BevelMode
     from .elements.metrics import MIN_EDGE_RATIO, measure, vertex_gap_ratios
     from .errors import FormError, format_ids
-    from .optim.problem import minimax_bevels, optimize
+    from .optim import minimax_bevels, optimize
     from .params import RunParameters
     from .search import MergeSearch
     from .shape.formcheck import folded_in_plan, form_kept

@@ -10,7 +10,7 @@ from fabshell.core.assignment import Assignment
 from fabshell.core.geometry import face_areas
 from fabshell.elements.clustering import cluster
 from fabshell.elements.hexahedra import BevelMode
-from fabshell.optim.problem import (
+from fabshell.optim import (
     CongruenceProblem,
     InternalTolerances,
     OptimizeOptions,
@@ -191,13 +191,13 @@ def test_minimax_bevels_stay_near_the_bisectors():
     must be the one nearest the bisectors, never bevels driven to the bounds."""
     from fabshell.elements.metrics import folded_solids
     from fabshell.elements.molds import build_molds
-    from fabshell.optim.problem import _fold
+    from fabshell.optim.terms import contact_folds
 
     for name, k in (("c2-48", 11), ("c1-384", 100)):
         p = problem(name, k)
         res = optimize(p)
         b, dev = minimax_bevels(p, res.vertices, 0.1)
-        phi = _fold(p, res.vertices, np.arange(len(p.pairs)))[0]
+        phi = contact_folds(p, res.vertices, np.arange(len(p.pairs)))[0]
         assert np.abs(b).max() <= np.abs(phi).max() + 1e-9, name
         # the same minimax value as the LP's first stage allows
         assert dev <= 0.035
@@ -210,14 +210,14 @@ def test_start_bevels_are_the_least_squares_fit_nearest_the_bisectors():
     residual as a dense minimum-norm solve) and take the null space of the sums from
     the bisectors, whatever bevels the last state carried: a state whose bevels had
     drifted to +-1.2 rad starts the next problem within the fold angles."""
-    from fabshell.optim.problem import _fold
+    from fabshell.optim.terms import contact_folds
 
     p0 = problem("c1-384", 100)
     rng = np.random.default_rng(3)
     drifted = rng.choice([-1.2, 1.2], size=(p0.k, 4))
     p = problem("c1-384", 100, fixed_bevels=drifted)
     beta = p.slot_bevels(p.initial_z()).reshape(-1)
-    phi = _fold(p, p.x0, p.C)[0]
+    phi = contact_folds(p, p.x0, p.C)[0]
     ours = phi - beta[p.beta_a[p.C]] - beta[p.beta_b[p.C]]
     # independent: the dense least-squares fit of the sums
     A = np.zeros((len(phi), 4 * p.k))

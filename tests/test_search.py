@@ -585,7 +585,7 @@ def test_the_guarded_least_squares_keeps_merges_the_default_loses():
     the fallback ends at a point that misses them."""
     from dataclasses import replace
 
-    from fabshell.optim.problem import excess, optimize
+    from fabshell.optim import excess, optimize
 
     s, st = _walked_c2_192(12)
     assert st.k == 36

@@ -5,7 +5,7 @@ from conftest import formfound, random_rotation
 from fabshell.core.mesh import QuadMesh
 from fabshell.elements.similarity import similarity
 from fabshell.io.cases import case_names, get_case
-from fabshell.optim.problem import optimization_free_mask
+from fabshell.optim import optimization_free_mask
 from fabshell.shape.symmetry import SymmetricParam, detect_symmetry, symmetrize
 
 SPEC_G = {

@@ -586,7 +586,8 @@ def optimizer_one(name: str = "c2-768", merge_fraction: str = "0.05", seconds: s
     from dataclasses import replace
 
     from ..io.inputs import load_case
-    from ..optim.problem import _nlopt_phase, optimize
+    from ..optim import optimize
+    from ..optim.nlopt_phase import nlopt_phase
     from ..params import RunParameters
     from ..pipeline import run_formfind
     from ..search import MergeSearch
@@ -644,7 +645,7 @@ def optimizer_one(name: str = "c2-768", merge_fraction: str = "0.05", seconds: s
     for alg in OPTIMIZER_ALGORITHMS:
         p = problem(algorithm=alg, polish=False, max_evaluations=1000)
         t = time.perf_counter()
-        z, n, status = _nlopt_phase(p, z0, 0.0)
+        z, n, status = nlopt_phase(p, z0, 0.0)
         rows_a.append(
             {"method": f"nlopt {alg} alone", **outcome(p, z, n, time.perf_counter() - t, status)}
         )
@@ -653,7 +654,7 @@ def optimizer_one(name: str = "c2-768", merge_fraction: str = "0.05", seconds: s
         p = problem(algorithm=alg, polish=True, max_evaluations=150)
         f0 = float(p.objective(z_lm))
         t = time.perf_counter()
-        z, n, status = _nlopt_phase(p, z_lm, 0.0)
+        z, n, status = nlopt_phase(p, z_lm, 0.0)
         rows_b.append(
             {
                 "method": f"nlopt {alg} polish",

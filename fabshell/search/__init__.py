@@ -10,7 +10,7 @@ Strategy -- merge from the symmetry orbits, with warm starts:
    shape (a k-d tree on edge-length and diagonal descriptors over the four
    cyclic correspondences); a batch of disjoint pairs, nearest first, is
    merged at once and the geometry re-optimized from the last feasible one
-   (:func:`fabshell.optim.problem.optimize`).  If every tolerance then holds --
+   (:func:`fabshell.optim.solve.optimize`).  If every tolerance then holds --
    measured on the solids by :mod:`fabshell.elements.metrics` -- the batch is kept and
    the next one is twice as large; if not, the merged sets where the
    violations are (or half the batch) are split again and the rest retried.

@@ -12,7 +12,7 @@ from ..core.mesh import QuadMesh
 from ..elements.hexahedra import BevelMode
 from ..elements.metrics import Metrics, VertexMetrics, measure, measure_vertices
 from ..elements.molds import MoldSet, build_molds
-from ..optim.problem import CongruenceProblem, InternalTolerances, OptimizeOptions, minimax_bevels
+from ..optim import CongruenceProblem, InternalTolerances, OptimizeOptions, minimax_bevels
 from ..params import RunParameters
 from ..shape.surface import DesignSurface
 from ..shape.symmetry import Symmetry
@@ -157,7 +157,7 @@ class ShellEvaluator:
         move, their mold features are free, every other set keeps its shape.
         """
         if self._symmetric_param is None:
-            from ..optim.problem import optimization_free_mask
+            from ..optim import optimization_free_mask
             from ..shape.symmetry import SymmetricParam
 
             self._symmetric_param = SymmetricParam(
@@ -212,7 +212,7 @@ class ShellEvaluator:
         vertex_part: tuple | None = None,
     ) -> tuple[Metrics | None, np.ndarray | None]:
         """Metrics of ``x`` with the bevels that minimise its largest facing deviation,
-        and those bevels: the minimax LP (:func:`fabshell.optim.problem.minimax_bevels`,
+        and those bevels: the minimax LP (:func:`fabshell.optim.bevels.minimax_bevels`,
         fold-guarded, nearest the bisectors), ~0.1 s at N = 768.
 
         The fallback for bevels that fold solids (:meth:`measure_unfolded`) and for

@@ -24,7 +24,7 @@ from ..core.progress import call
 from ..elements.hexahedra import BevelMode
 from ..elements.metrics import Metrics, VertexMetrics
 from ..errors import InputError, format_ids
-from ..optim.problem import (
+from ..optim import (
     CongruenceProblem,
     OptimizeOptions,
     excess,

@@ -4,7 +4,7 @@ optimizer calls converged is measured within them."""
 
 from __future__ import annotations
 
-from ..optim.problem import InternalTolerances
+from ..optim import InternalTolerances
 from ..params import RunParameters
 
 
