@@ -7,6 +7,7 @@ from conftest import formfound
 from fabshell.elements.metrics import VertexMetrics
 from fabshell.params import RunParameters
 from fabshell.search import MergeSearch, Stop
+from fabshell.search.tuning import SearchTuning
 from fabshell.shape.surface import build_design_surface
 from fabshell.shape.symmetry import detect_symmetry, symmetrize
 
@@ -235,7 +236,7 @@ def test_final_pass_tries_its_near_misses_again_with_a_heavier_damping(workers):
     package's count says so.  (Without the last stage, the other least squares: its
     success here would leave a final geometry with no near misses to test.)"""
     s = _search(workers, "c2-192")
-    s.other_stage = False
+    s.tuning = SearchTuning(other_stage=False)
     r = s.run()
     assert (workers > 1) == any("side by side" in rec.note for rec in r.records)
     assert r.feasible and r.extra["final_pass"]["reach"] == "all"
@@ -272,7 +273,7 @@ def test_after_a_merge_of_the_heavier_damping_the_next_pass_begins_with_earlier_
     st = s.initial_state()
     s.deadline = Stop(float("inf"))
     s.failed, s.tries, s.missed_by, s.near_miss, s.heavy_failed = {}, {}, {}, {}, {}
-    s.pass_complete, s.pass_complete_k, s.reach = {}, -1, s.verify_neighbors
+    s.pass_complete, s.pass_complete_k, s.reach = {}, -1, s.tuning.verify_neighbors
     s.version, s._carried_version, s._heavy_found_last = 3, -1, True
     cands = s.candidates(st, {}, s.reach)
     keys = [s._pair_key(st, c) for c in cands[:9]]
@@ -284,7 +285,7 @@ def test_after_a_merge_of_the_heavier_damping_the_next_pass_begins_with_earlier_
     s.near_miss[keys[3]], s.failed[keys[3]] = 2, 3  # already tried on this geometry
     s.near_miss[keys[4]] = 3  # a near miss of this geometry: for the pass's end
     carried = [s._pair_key(st, c) for c in s._carried_near_misses(st, cands)]
-    assert s.carried_per_pass == 3 and carried == [keys[0], keys[2], keys[5]]
+    assert s.tuning.carried_per_pass == 3 and carried == [keys[0], keys[2], keys[5]]
 
     tried = []  # (version, pair key, first damping) of every attempt, in order
     attempt = s.attempt
@@ -302,12 +303,12 @@ def test_after_a_merge_of_the_heavier_damping_the_next_pass_begins_with_earlier_
     here = [t[1] for t in first if t[0] == 3]
     assert here == carried[: len(here)]
     assert first and first[0] == tried[0] and first[0][1] == carried[0]
-    assert all(t[2] == s.near_miss_mu0 for t in first)
+    assert all(t[2] == s.tuning.near_miss_mu0 for t in first)
     # at most one carried stream per geometry, and only after a heavier damping's merge
     per_version: dict = {}
     for t in first:
         per_version[t[0]] = per_version.get(t[0], 0) + 1
-    assert all(n <= s.carried_per_pass for n in per_version.values())
+    assert all(n <= s.tuning.carried_per_pass for n in per_version.values())
     heavy_found = True
     for t, rec in zip(tried, recs, strict=True):
         if "earlier near misses first" in t[3]:
@@ -479,7 +480,7 @@ def test_an_attempt_far_from_every_tolerance_is_given_up_early():
     new_full, m_full, (_, res_full, _) = s.attempt(st, everything, "test", give_up=True)
     assert res_full.gave_up is None and res_full.lm_iterations > 3
     assert new_full is None and not s.evaluator.keeps(m_full, res_full.worst)
-    s.opt = replace(s.opt, give_up_schedule=type(s).give_up_schedule)  # the search's own
+    s.opt = replace(s.opt, give_up_schedule=SearchTuning().give_up_schedule)  # the search's own
     new_one, _, (_, res_one, _) = s.attempt(st, groups[0], "test", give_up=True)
     assert new_one is not None and res_one.gave_up is None
 
@@ -622,7 +623,7 @@ def test_the_last_stage_tries_the_2_nearest_merges_with_the_guarded_least_square
     results = {}
     for stage in (False, True):
         s = _search(1, "c2-192")
-        s.other_stage = stage
+        s.tuning = SearchTuning(other_stage=stage)
         results[stage] = (s, s.run())
     (_, r0), (s1, r1) = results[False], results[True]
     assert not any("guarded least squares" in rec.note for rec in r0.records)
@@ -645,7 +646,7 @@ def test_a_final_pass_merge_continues_the_pass_from_its_geometry():
     runs = {}
     for chain in (True, False):
         s = _search(1, "c2-192")
-        s.chain_final_pass = chain
+        s.tuning = SearchTuning(chain_final_pass=chain)
         runs[chain] = (s, s.run())
 
     def after_first_pass(r):

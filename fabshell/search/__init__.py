@@ -45,9 +45,11 @@ from .evaluator import ShellEvaluator
 from .merge import MergeSearch
 from .state import Candidate, SearchRecord, SearchResult, SearchState, Stop, WarmStart
 from .targets import give_up_limits, internal_tolerances
+from .tuning import SearchTuning
 
 __all__ = [
     "MergeSearch",
+    "SearchTuning",
     "ShellEvaluator",
     "SearchRecord",
     "SearchResult",

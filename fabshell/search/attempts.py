@@ -1,0 +1,462 @@
+"""Trying merges (a mixin of :class:`~fabshell.search.merge.MergeSearch`).
+
+:meth:`Attempts.attempt` optimizes one state with some sets merged and measures
+it; the rest runs attempts one by one or streamed through forked worker
+processes (:mod:`fabshell.search.workers`), the first feasible one in
+candidate order kept, groups run ahead while the parent reads results, and
+counts what was read against ``max_attempts``.
+
+``attempt`` is ~140 lines: one attempt's steps (the merged labels, the
+start, the problem, the optimizer options of its kind, the optimization,
+the bevels, the measure) share a dozen locals, in order.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from ..core.assignment import Assignment
+from ..core.progress import call
+from ..optim import (
+    CongruenceProblem,
+    optimize,
+)
+from . import workers
+from .evaluator import ShellEvaluator
+from .state import (
+    SearchRecord,
+    SearchState,
+    Stop,
+)
+from .workers import _attempt_in_worker, _batch_in_worker
+
+
+class Attempts:
+    """Attempts of merges: one, a list in order, or streamed through the workers."""
+
+    # ----------------------------------------------------------- attempts
+    def attempt(
+        self,
+        st: SearchState,
+        pairs,
+        note: str,
+        thorough: bool = False,
+        give_up: bool = False,
+        mu0: float | None = None,
+        guarded: bool | None = None,
+    ):
+        """Merge ``pairs`` and optimize from ``st``; returns (new state or None, metrics, result).
+
+        ``thorough``: a larger least-squares budget and no early give-up.
+        ``give_up``: stop the least squares early on a point far from every
+        tolerance (``give_up_schedule``); for single merges only: a failed batch
+        is split where its optimized point has violations (:meth:`implicated`),
+        which needs the point optimized to the end (on c2-3072, batches given up
+        after three steps had violations everywhere, and the split kept one merge
+        where the full optimization let it keep 42).
+
+        ``mu0``: the least squares' first damping, if not the options' (the
+        heavier damping of the final pass's second try of its near misses).
+
+        ``guarded`` (default: the path's :attr:`guarded`): a single merge
+        (``give_up``) is optimized with the guarded least squares: steep rows
+        beyond the surface, planarity and facing targets
+        (``OptimizeOptions.lsq_wall`` = :attr:`GUARD_WALL`), and the point of
+        least excess within the reported tolerances returned when the last one
+        misses them (``return_within``).  Whether it is kept is decided by the
+        measure of its solids, as always.
+
+        The metrics returned: None for an attempt given up (not measured) or
+        with degenerate elements, the :class:`VertexMetrics` for one whose
+        vertices already fail (its solids are not built), else the
+        :class:`Metrics` of its solids.
+        """
+        self.attempts_read += 1
+        t = time.perf_counter()
+        lab, perm = self.merged_state(st, pairs)
+        a = self.evaluator.assignment(lab, perm)
+        merged = {int(lab[c.orbit_a]) for c in pairs}
+        prob = self.problem(a, st, lab, None if thorough else merged)
+        if thorough:
+            prob.opt = replace(
+                self.opt,
+                lm_iterations=40,
+                lsq_rounds=10,
+                stall_iterations=4,
+                give_up_schedule=(),
+            )
+        elif not give_up:
+            prob.opt = replace(self.opt, give_up_schedule=())
+        elif self.guarded if guarded is None else guarded:
+            prob.opt = replace(prob.opt, lsq_wall=self.tuning.guard_wall, return_within=True)
+        if mu0 is not None:
+            prob.opt = replace(prob.opt, lm_mu0=mu0, lm_carry_mu=True)
+        z0 = prob.initial_z()
+        prefix = f"k search: k = {a.k} ({note.strip() or 'attempt'}): "
+        res = optimize(
+            prob, z0, None if self.progress is None else (lambda m: self.progress(prefix + m))
+        )
+        if res.gave_up:
+            # Given up: every point the least squares reached missed a reported
+            # tolerance by more than the schedule allows, so the attempt is
+            # infeasible without building and measuring its solids (a measure
+            # was half the time of an attempt given up after 3 steps, c2-768);
+            # of 532 given-up attempts measured in the seventh round none was
+            # kept, the minimax bevels included.
+            limits = dict(self.opt.give_up_limits)
+            over = {b: res.worst[b] / lim for b, lim in limits.items() if b in res.worst}
+            self._record(
+                a.k,
+                False,
+                None,
+                time.perf_counter() - t,
+                len(pairs),
+                note + f" ({res.gave_up}; not measured)",
+                res.worst,
+                max(over, key=over.get) if over else None,
+            )
+            return None, None, (prob, res, a)
+        if res.returned_within:
+            note += " (guarded: its point within the tolerances)"
+        bevels = res.bevels
+        vm, vertex_part = self.evaluator.measure_vertices(res.vertices)
+        if vm.failing():
+            # Fails a tolerance on the vertices alone (surface, planarity, or
+            # degenerate faces), which no bevel changes: infeasible without
+            # building its solids (the solids, the second set of them with the
+            # minimax bevels of unfolding, and the LP were 0.5 s of a 1.1 s
+            # attempt at c2-3072).  The record keeps the vertex metrics.
+            why = vm.failing() + [f"optimizer {k}" for k, v in res.worst.items() if v > 1.0]
+            self._record(
+                a.k,
+                False,
+                vm,
+                time.perf_counter() - t,
+                len(pairs),
+                note + f" (fails: {', '.join(why)}; solids not built)",
+                res.worst,
+            )
+            return None, vm, (prob, res, a)
+        try:
+            metrics, bevels = self.evaluator.measure_unfolded(
+                prob, res.vertices, a, bevels, vertex_part
+            )
+        except np.linalg.LinAlgError:  # the failed geometry has degenerate elements
+            metrics = None
+        ok = ShellEvaluator.keeps(metrics, res.worst)
+        if not ok and metrics is not None and self.evaluator.bevels_may_rescue(metrics, res.worst):
+            m_lp, b_lp = self.evaluator.minimax_rescue(prob, res.vertices, a, vertex_part)
+            if m_lp is not None and ShellEvaluator.keeps(m_lp, res.worst):
+                metrics, bevels, ok = m_lp, b_lp, True
+                note += " (minimax bevels)"
+        if metrics is None:
+            self.records.append(
+                SearchRecord(
+                    a.k,
+                    False,
+                    {f"optimizer_worst_{k}": v for k, v in res.worst.items()},
+                    time.perf_counter() - t,
+                    len(pairs),
+                    note + " (degenerate elements)",
+                    at_s=time.perf_counter() - self.t0,
+                )
+            )
+        else:
+            why = (
+                ""
+                if ok
+                else " (fails: "
+                + ", ".join(
+                    metrics.failing() + [f"optimizer {k}" for k, v in res.worst.items() if v > 1.0]
+                )
+                + ")"
+            )
+            self._record(
+                a.k, ok, metrics, time.perf_counter() - t, len(pairs), note + why, res.worst
+            )
+        if ok:
+            return SearchState(lab, perm, res.vertices, bevels), metrics, (prob, res, a)
+        return None, metrics, (prob, res, a)
+
+    def implicated(
+        self, st: SearchState, prob: CongruenceProblem, res, a: Assignment, pairs
+    ) -> set[int]:
+        """Indices into ``pairs`` whose merged set holds (or touches) a violation."""
+        viol = prob.scaled_violations(res.z)
+        bad_faces = np.zeros(prob.N, bool)
+        F = prob.F
+        if "congruence" in viol:
+            bad_faces[F[viol["congruence"].reshape(len(F), 6).max(axis=1) > 1]] = True
+        for key in ("planarity", "volume", "area"):
+            if key in viol:
+                bad_faces[F[viol[key] > 1]] = True
+        if "facing" in viol and len(prob.C):
+            cb = prob.C[viol["facing"] > 1]
+            bad_faces[prob.pairs[cb, 0]] = True
+            bad_faces[prob.pairs[cb, 2]] = True
+        if "surface" in viol:
+            vb = np.zeros(prob.n, bool)
+            vb[prob.T[viol["surface"] > 1]] = True
+            bad_faces |= vb[self.mesh.faces].any(axis=1)
+        bad_sets = set(np.unique(a.labels[bad_faces]).tolist())
+        # the merged set of pair i carries a's new label: map through the face labels
+        out = set()
+        for i, (_, oa, _, _, _) in enumerate(pairs):
+            f = self.sym.orbit_rep[oa]
+            if int(a.labels[f]) in bad_sets:
+                out.add(i)
+        return out
+
+    def _attempt_each(
+        self,
+        st: SearchState,
+        groups: list,
+        note: str,
+        mu0: float | None = None,
+        guarded: bool | None = None,
+    ) -> SearchState | None:
+        """Try each merge group (a pair and its mirror image) alone from ``st`` in this
+        process, in order, up to the first feasible one; the infeasible ones are
+        marked failed.  (Several processes: :meth:`_attempt_stream`.)"""
+        for grp in groups:
+            new, _, _ = self.attempt(st, grp, note, give_up=True, mu0=mu0, guarded=guarded)
+            self._outcome(st, grp, new, self.records[-1], mu0, guarded)
+            if new is not None:
+                self.version += 1
+                call(self.progress, f"k search: k = {new.k} feasible")
+                return new
+        return None
+
+    def _outcome(
+        self, st: SearchState, grp: list, new, rec: SearchRecord, mu0, guarded=None
+    ) -> None:
+        """Book a single merge's attempt from ``st``: how far it missed, and when it
+        failed, that it did (with the default damping; a near miss, measured and
+        failed, is offered to the heavier damping's pass), or, with ``mu0``, that the
+        heavier damping failed too, or, with ``guarded`` other than the path's, that
+        the other least squares failed too."""
+        key = self._pair_key(st, grp[0])
+        if guarded is not None and guarded != self.guarded:
+            if new is None:
+                self.other_failed[key] = self.version
+            return
+        if mu0 is not None:
+            if new is None:
+                self.heavy_failed[key] = self.version
+            return
+        self.missed_by[key] = self._missed(new, rec)
+        if new is None:
+            self._fail(st, grp[0])
+            if "surface_deviation_m" in rec.metrics:  # measured: not given up
+                self.near_miss[key] = self.version
+
+    def _attempt_stream(
+        self,
+        st: SearchState,
+        cands: list,
+        note: str,
+        stop: Stop,
+        resolve: bool = False,
+        ahead: int | None = None,
+        mu0: float | None = None,
+        guarded: bool | None = None,
+    ) -> tuple[SearchState | None, int]:
+        """Try each candidate merge (with its mirror image) alone from ``st``, in order,
+        until one is feasible or ``stop`` is reached; returns that state (or
+        None) and how many failed before it.  ``resolve``: recompute each pair's
+        correspondence for ``st`` first (as a round does); ``ahead``: attempts in
+        flight (default three per worker); ``mu0``: the attempts' first damping
+        (:meth:`attempt`; the near misses' pass); ``guarded``: their least squares
+        (default: the path's; the other one in the final pass's last stage).
+
+        The final pass, and a round's single merges: in the worker processes, a
+        few attempts ahead of the one whose result is read next, so that a
+        worker that finishes starts the next attempt at once (two at a time
+        with a wait for the slower of each two left the cores idle a third of
+        the time on c2-768).  Deterministic all the same: results are read in
+        order, the first feasible one wins, the failures before it are marked
+        failed, and the attempts after it are dropped unread (they would be
+        tried again from the new geometry)."""
+
+        def group(c) -> list:
+            grp = self._with_mirror(st, c)
+            return (self._resolve_groups(st, [grp]) or [grp])[0] if resolve else grp
+
+        failed = 0
+        if self.workers <= 1:
+            for c in cands:
+                if stop.reached(self.attempts_read):
+                    break
+                new = self._attempt_each(st, [group(c)], note, mu0, guarded)
+                if new is not None:
+                    return new, failed
+                failed += 1
+            return None, failed
+        from collections import deque
+
+        pool = self._worker_pool()
+        call(self.progress, f"k search: k = {st.k}, {len(cands)} single merges, {note}")
+        todo = iter(cands)
+        pending: deque = deque()
+        ahead = 3 * self.workers if ahead is None else ahead
+        lsq = self.guarded if guarded is None else guarded
+
+        def submit() -> None:
+            while len(pending) < ahead and not stop.reached(self.attempts_read + len(pending)):
+                c = next(todo, None)
+                if c is None:
+                    return
+                grp = group(c)
+                pending.append((grp, pool.submit(_attempt_in_worker, st, grp, note, mu0, lsq)))
+
+        submit()
+        winner = None
+        while pending:
+            if stop.attempts_reached(self.attempts_read):
+                break  # the attempts after the budget are not read (the clock's are)
+            grp, future = pending.popleft()
+            new, recs = future.result()
+            self.attempts_read += 1
+            self.records.extend(recs)
+            self._outcome(st, grp, new, recs[-1], mu0, guarded)
+            if new is not None:
+                winner = new
+                break
+            failed += 1
+            submit()
+        for _, future in pending:  # not read: cancelled, or left to finish unread
+            future.cancel()
+        if winner is not None:
+            self.version += 1
+            call(self.progress, f"k search: k = {winner.k} feasible")
+        return winner, failed
+
+    def _worker_pool(self):
+        """The worker processes (forked on first use: they inherit this search)."""
+        if self._pool is None:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            workers.WORKER_SEARCH = self
+            self._fork_starts = (
+                {key: dict(c) for key, c in self.design._cache.items()},
+                self.evaluator.centroid_uv,
+            )
+            self._pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("fork"))
+        return self._pool
+
+    def restore_projection_starts(self) -> None:
+        """In a worker: the closest-point queries' warm starts as they were when the
+        workers were forked.  An attempt's last bits depend on where its
+        projections start (the iterations converge to round-off from anywhere
+        near); which worker runs which attempt depends on the clock, so each
+        starts from the same state, and a search gives the same vertices to the
+        last bit every time."""
+        cache, centroid_uv = self._fork_starts
+        self.design._cache.clear()
+        self.design._cache.update({key: dict(c) for key, c in cache.items()})
+        self.evaluator.centroid_uv = centroid_uv
+
+    def _try_groups(self, st: SearchState, groups: list, note: str):
+        """Merge ``groups`` (each a pair and its mirror image); on failure drop the groups
+        with violations, else bisect.  Returns ``(state, accepted, failed)`` counts."""
+        try:
+            return self._try_groups_from(st, groups, note)
+        finally:
+            for *_, future in self._ahead.values():  # not needed: dropped unread
+                future.cancel()
+            self._ahead = {}
+
+    def _try_groups_from(self, st: SearchState, groups: list, note: str):
+        groups = self._resolve_groups(st, groups)
+        if not groups or self.deadline.reached(self.attempts_read):
+            return st, 0, 0
+        flat = [g for grp in groups for g in grp]
+        ahead = self._ahead_of(st, groups)
+        bad_flat = None
+        if ahead is not None:
+            # tried in a worker while the batch it came from was optimized
+            ahead_note, future = ahead
+            new, recs, *more = future.result()
+            self.attempts_read += 1
+            bad_flat = more[0] if more else None
+            self.records.extend(
+                replace(rec, note=rec.note.replace(ahead_note, note + ", run ahead", 1))
+                for rec in recs
+            )
+        else:
+            if self.workers > 1 and len(groups) in (2, 3):
+                h = len(groups) // 2
+                for half in (groups[:h], groups[h:]):
+                    if len(half) == 1:
+                        self._run_ahead(st, half, note)
+            elif self.workers > 1 and len(groups) >= 4 and not self._ahead:
+                # the first half of its bisection, on the core the batch leaves idle
+                self._run_ahead(st, groups[: len(groups) // 2], note)
+            new, _, info = self.attempt(st, flat, note, give_up=len(groups) == 1)
+        if new is not None:
+            self.version += 1
+            call(self.progress, f"k search: k = {new.k} feasible")
+            return new, len(groups), 0
+        if len(groups) == 1:
+            self._outcome(st, groups[0], None, self.records[-1], None)
+            return st, 0, 1
+        if bad_flat is None:
+            prob, res, a = info
+            bad_flat = self.implicated(st, prob, res, a, flat)
+        starts = np.cumsum([0] + [len(g) for g in groups])
+        bad = [
+            i
+            for i in range(len(groups))
+            if any(j in bad_flat for j in range(starts[i], starts[i + 1]))
+        ]
+        if 0 < len(bad) < len(groups):
+            keep = [g for i, g in enumerate(groups) if i not in bad]
+            st2, ok, nf = self._try_groups_from(st, keep, note + ", without the violated sets")
+            for i in bad:  # try them again once on the new geometry
+                self._fail(st, groups[i][0])
+            return st2, ok, nf + len(bad)
+        h = len(groups) // 2
+        st1, ok1, f1 = self._try_groups_from(st, groups[:h], note + ", first half")
+        st2, ok2, f2 = self._try_groups_from(st1, groups[h:], note + ", second half")
+        return st2, ok1 + ok2, f1 + f2
+
+    def _run_ahead(self, st: SearchState, groups: list, note: str) -> None:
+        """Start the attempt of ``groups`` (one group, or a batch of them) from ``st``
+        in a worker, ahead of need.
+
+        A failed batch goes on with part of itself from the same geometry (the
+        first half of its bisection, or the groups without violations), which
+        the parent would otherwise optimize after the batch while the workers
+        wait.  A batch of two or three groups runs each single group of its
+        halves ahead; a larger one its first half, unless an earlier run-ahead
+        of the same round is still unread (the parent and one worker keep both
+        cores busy; an attempt cannot be stopped once started).  That condition
+        is on the search's own state, not on the clock (whether a worker is
+        still busy), so which attempts are read from a worker, and so the
+        result to the last bit, does not depend on timing.  The same attempt, so the same
+        path: :meth:`_try_groups_from` reads it where it would have made it,
+        and drops it unread where the path goes elsewhere."""
+        key = repr(groups)
+        if key not in self._ahead:
+            ahead_note = f"{note}, ahead"
+            pool = self._worker_pool()
+            if len(groups) == 1:
+                future = pool.submit(
+                    _attempt_in_worker, st, groups[0], ahead_note, None, self.guarded
+                )
+            else:
+                future = pool.submit(_batch_in_worker, st, groups, ahead_note)
+            self._ahead[key] = (st, ahead_note, future)
+
+    def _ahead_of(self, st: SearchState, groups: list):
+        """``(note, future)`` of the attempt of ``groups`` from this very ``st`` run
+        ahead (no longer unread once asked for), or None."""
+        entry = self._ahead.get(repr(groups))
+        if entry is None or entry[0] is not st:
+            return None
+        del self._ahead[repr(groups)]
+        return entry[1:]
