@@ -81,79 +81,6 @@ def _agree(measured: float, recorded: float, tol: float | None) -> bool:
     return abs(measured - recorded) <= 1e-6 * scale
 
 
-def _read_step_solids(path: Path):
-    """``[(name, solid)]`` from a STEP file (names from the XCAF labels), in millimetres."""
-    from build123d import import_step
-
-    if not path.is_file():
-        raise InspectionError(f"{path} is missing")
-    comp = import_step(str(path))
-    out = []
-
-    def walk(node):
-        from build123d import Solid
-
-        if isinstance(node, Solid):
-            out.append((node.label, node.wrapped))
-            return
-        kids = list(getattr(node, "children", []) or [])
-        if kids:
-            for k in kids:
-                walk(k)
-        else:
-            for s in node.solids():
-                out.append((s.label or node.label, s.wrapped))
-
-    walk(comp)
-    return out
-
-
-def _vertices(shape) -> np.ndarray:
-    from OCP.BRep import BRep_Tool
-    from OCP.TopAbs import TopAbs_VERTEX
-    from OCP.TopExp import TopExp_Explorer
-    from OCP.TopoDS import TopoDS
-
-    pts = []
-    seen = set()
-    ex = TopExp_Explorer(shape, TopAbs_VERTEX)
-    while ex.More():
-        v = TopoDS.Vertex(ex.Current())
-        p = BRep_Tool.Pnt_s(v)
-        key = (round(p.X(), 9), round(p.Y(), 9), round(p.Z(), 9))
-        if key not in seen:
-            seen.add(key)
-            pts.append((p.X(), p.Y(), p.Z()))
-        ex.Next()
-    return np.array(pts)
-
-
-def _faces(shape):
-    """``[(unit outward normal, point on plane, vertices (m, 3))]`` of every planar face."""
-    from OCP.BRepAdaptor import BRepAdaptor_Surface
-    from OCP.GeomAbs import GeomAbs_Plane
-    from OCP.TopAbs import TopAbs_FACE, TopAbs_REVERSED
-    from OCP.TopExp import TopExp_Explorer
-    from OCP.TopoDS import TopoDS
-
-    out = []
-    ex = TopExp_Explorer(shape, TopAbs_FACE)
-    while ex.More():
-        f = TopoDS.Face(ex.Current())
-        ad = BRepAdaptor_Surface(f)
-        if ad.GetType() != GeomAbs_Plane:
-            raise InspectionError("a solid has a face that is not planar")
-        pl = ad.Plane()
-        d = pl.Axis().Direction()
-        n = np.array([d.X(), d.Y(), d.Z()])
-        if f.Orientation() == TopAbs_REVERSED:
-            n = -n
-        o = pl.Location()
-        out.append((n, np.array([o.X(), o.Y(), o.Z()]), _vertices(f)))
-        ex.Next()
-    return out
-
-
 def _match(points: np.ndarray, reference: np.ndarray, tol: float) -> np.ndarray | None:
     """Index into ``points`` of the point nearest each reference point, or None beyond ``tol``."""
     d = np.linalg.norm(reference[:, None, :] - points[None, :, :], axis=2)
@@ -171,29 +98,60 @@ def _kabsch_error(A: np.ndarray, B: np.ndarray) -> float:
     return float(np.linalg.norm((A - ca) @ R.T + cb - B, axis=1).max())
 
 
+def _measured(name: str, value: float, metric: dict) -> Check:
+    """A re-measured metric against the manifest's record of it and its tolerance."""
+    tol = metric["tolerance"]
+    ok = _agree(value, metric["value"], tol) and (tol is None or value <= tol)
+    return Check(name, value, metric["value"], tol, ok)
+
+
 def inspect_package(folder: str | Path, iges: bool = True, progress=None) -> Inspection:
     """Re-measure the package in ``folder`` from its files (see module docstring)."""
-    from OCP.BRepCheck import BRepCheck_Analyzer
-
-    from ..cad.export import solid_volume
-    from ..cad.occ import quiet_occt
-    from ..core.geometry import diagonal_distance
+    from ..cad.read import read_step_solids
     from ..core.progress import call
-    from ..elements.metrics import volumes
-    from .obj import read_obj
-
-    quiet_occt()
 
     folder = Path(folder)
     ins = Inspection(folder)
     man = load_manifest(folder)
-    tol = man["metrics"]
     els = {e["id"]: e for e in man["elements"]}
     t0 = time.perf_counter()
     call(progress, "inspect: reading assembly.step")
-    solids = _read_step_solids(folder / "assembly.step")
+    solids = read_step_solids(folder / "assembly.step")
     ins.seconds["read_step"] = time.perf_counter() - t0
-    names = [n for n, _ in solids]
+    t = time.perf_counter()
+    brep_vertices, brep_faces = _check_solids(ins, solids, els)
+    ins.seconds["solids"] = time.perf_counter() - t
+    t = time.perf_counter()
+    call(progress, "inspect: molds")
+    _check_molds(ins, folder, man, els, brep_vertices)
+    ins.seconds["molds"] = time.perf_counter() - t
+    t = time.perf_counter()
+    _check_contacts(ins, man, els, brep_vertices, brep_faces)
+    ins.seconds["contacts"] = time.perf_counter() - t
+    t = time.perf_counter()
+    call(progress, "inspect: surface")
+    dev = _surface_deviation(folder, man)
+    ins.checks.append(
+        _measured("surface deviation, m (surface.step)", dev, man["metrics"]["surface_deviation_m"])
+    )
+    ins.seconds["surface"] = time.perf_counter() - t
+    vols = {sr.name: sr.volume_mm3 * MM**3 for sr in solids if sr.name in els}
+    _check_volumes_planarity_form(ins, folder, man, vols)
+    if iges:
+        t = time.perf_counter()
+        call(progress, "inspect: reading assembly.igs")
+        _check_iges(ins, folder, len(els), sum(vols.values()))
+        ins.seconds["read_iges"] = time.perf_counter() - t
+    ins.seconds["total"] = time.perf_counter() - t0
+    return ins
+
+
+def _check_solids(ins: Inspection, solids: list, els: dict) -> tuple[dict, dict]:
+    """One valid named solid per element, with the manifest's volume and vertices:
+    ``(B-rep vertices (8, 3) m per element, B-rep faces per element)``."""
+    from ..elements.metrics import volumes
+
+    names = [sr.name for sr in solids]
     missing = sorted(set(els) - set(names))
     ins.checks.append(
         Check(
@@ -205,32 +163,33 @@ def inspect_package(folder: str | Path, iges: bool = True, progress=None) -> Ins
             f"missing {missing[:5]}" if missing else "one named solid per element",
         )
     )
-    t = time.perf_counter()
     invalid, vol_bad, vol_err = [], [], 0.0
     brep_vertices: dict[str, np.ndarray] = {}
     brep_faces = {}
-    for name, shape in solids:
+    for sr in solids:
+        name = sr.name
         if name not in els:
             invalid.append(name)
             continue
-        if not BRepCheck_Analyzer(shape).IsValid():
+        if not sr.valid:
             invalid.append(name)
         e = els[name]
         V = np.vstack([e["bottom"], e["top"]])
         ref = float(volumes(V[None])[0])
-        vol = solid_volume(shape) * MM**3
+        vol = sr.volume_mm3 * MM**3
         err = abs(vol - ref) / ref
         vol_err = max(vol_err, err)
         if err > 1e-6 or vol <= 0:
             vol_bad.append(name)
-        P = _vertices(shape) * MM
+        P = sr.vertices_mm * MM
         idx = _match(P, V, 1e-6)
         if idx is None:
             invalid.append(name)
             continue
         brep_vertices[name] = P[idx]  # in the manifest's vertex order
-        brep_faces[name] = [(n, o * MM, fv * MM) for n, o, fv in _faces(shape)]
-    ins.seconds["solids"] = time.perf_counter() - t
+        if sr.faces is None:
+            raise InspectionError("a solid has a face that is not planar")
+        brep_faces[name] = [(n, o * MM, fv * MM) for n, o, fv in sr.faces]
     ins.checks.append(
         Check(
             "invalid solids (OCCT checker)",
@@ -251,18 +210,22 @@ def inspect_package(folder: str | Path, iges: bool = True, progress=None) -> Ins
             ", ".join(vol_bad[:5]),
         )
     )
-    # congruence of every element to its mold, from the mold files and the B-rep vertices
-    t = time.perf_counter()
-    call(progress, "inspect: molds")
+    return brep_vertices, brep_faces
+
+
+def _check_molds(ins: Inspection, folder: Path, man: dict, els: dict, brep_vertices: dict):
+    """Every mold file one valid solid; every element congruent to its mold (B-rep vertices)."""
+    from ..cad.read import read_step_solids
+
     worst = 0.0
     mold_ok = True
     for c in man["clusters"]:
-        ms = _read_step_solids(folder / c["mold_file"])
-        if len(ms) != 1 or not BRepCheck_Analyzer(ms[0][1]).IsValid():
+        ms = read_step_solids(folder / c["mold_file"], faces=False)
+        if len(ms) != 1 or not ms[0].valid:
             mold_ok = False
             continue
         M = np.array(c["mold_vertices"])
-        Pm = _vertices(ms[0][1]) * MM
+        Pm = ms[0].vertices_mm * MM
         im = _match(Pm, M, 1e-6)
         if im is None:
             mold_ok = False
@@ -276,23 +239,20 @@ def inspect_package(folder: str | Path, iges: bool = True, progress=None) -> Ins
             b, tp = V[:4][order], V[4:][order]
             target = np.vstack([tp, b]) if els[eid].get("flipped") else np.vstack([b, tp])
             worst = max(worst, _kabsch_error(M, target))
-    ins.seconds["molds"] = time.perf_counter() - t
     ins.checks.append(
         Check("mold files: one valid solid each", "yes" if mold_ok else "no", None, None, mold_ok)
     )
-    cm = tol["congruence_error_mm"]
     ins.checks.append(
-        Check(
+        _measured(
             "congruence to the mold, mm (B-rep vertices)",
             worst * 1e3,
-            cm["value"],
-            cm["tolerance"],
-            _agree(worst * 1e3, cm["value"], cm["tolerance"])
-            and (cm["tolerance"] is None or worst * 1e3 <= cm["tolerance"]),
+            man["metrics"]["congruence_error_mm"],
         )
     )
-    # facing deviation and joint gaps from the side faces read back
-    t = time.perf_counter()
+
+
+def _check_contacts(ins: Inspection, man: dict, els: dict, brep_vertices: dict, brep_faces: dict):
+    """Facing deviation and joint gaps from the side faces read back."""
     worst_f = 0.0
     tau = man["thickness_m"]
     for eid, e in els.items():
@@ -306,70 +266,32 @@ def inspect_package(folder: str | Path, iges: bool = True, progress=None) -> Ins
             nbn = _side_normal(brep_faces[nb], brep_vertices[nb], k)
             ang = float(np.arctan2(np.linalg.norm(np.cross(na, -nbn)), -na @ nbn))
             worst_f = max(worst_f, ang / 2)
-    ins.seconds["contacts"] = time.perf_counter() - t
-    fm = tol["facing_deviation_rad"]
+    tol = man["metrics"]
     ins.checks.append(
-        Check(
-            "facing deviation, rad (B-rep side faces)",
-            worst_f,
-            fm["value"],
-            fm["tolerance"],
-            _agree(worst_f, fm["value"], fm["tolerance"])
-            and (fm["tolerance"] is None or worst_f <= fm["tolerance"]),
-        )
+        _measured("facing deviation, rad (B-rep side faces)", worst_f, tol["facing_deviation_rad"])
     )
     gap = tau * np.tan(2 * worst_f) * 1e3
     gm = tol["joint_gap_mm"]
     ins.checks.append(
         Check("joint gap, mm", gap, gm["value"], None, _agree(gap, gm["value"], 1e-3))
     )
-    # surface deviation of the mesh read back from disk, on surface.step
-    t = time.perf_counter()
-    call(progress, "inspect: surface")
-    dev = _surface_deviation(folder, man)
-    sm = tol["surface_deviation_m"]
-    ins.checks.append(
-        Check(
-            "surface deviation, m (surface.step)",
-            dev,
-            sm["value"],
-            sm["tolerance"],
-            _agree(dev, sm["value"], sm["tolerance"])
-            and (sm["tolerance"] is None or dev <= sm["tolerance"]),
-        )
-    )
-    ins.seconds["surface"] = time.perf_counter() - t
-    # volume spread, from the B-rep volumes
-    vs = tol["volume_spread"]
+
+
+def _check_volumes_planarity_form(ins: Inspection, folder: Path, man: dict, vols: dict) -> None:
+    """Volume spread from the B-rep volumes; planarity and the form kept from the meshes."""
+    from ..core.geometry import diagonal_distance
+    from .obj import read_obj
+
+    tol = man["metrics"]
     spread = 0.0
-    vols = {name: solid_volume(shape) * MM**3 for name, shape in solids if name in els}
     for c in man["clusters"]:
         v = np.array([vols[m] for m in c["members"] if m in vols])
         if len(v):
             spread = max(spread, (v.max() - v.mean()) / v.mean())
-    ins.checks.append(
-        Check(
-            "volume spread (B-rep volumes)",
-            spread,
-            vs["value"],
-            vs["tolerance"],
-            _agree(spread, vs["value"], vs["tolerance"])
-            and (vs["tolerance"] is None or spread <= vs["tolerance"]),
-        )
-    )
-    pm = tol["planarity_mm"]
+    ins.checks.append(_measured("volume spread (B-rep volumes)", spread, tol["volume_spread"]))
     obj = read_obj(folder / "mesh" / "optimized.obj")
     planar = float(np.abs(diagonal_distance(obj.vertices[obj.faces])).max() * 1e3)
-    ins.checks.append(
-        Check(
-            "planarity, mm (mesh/optimized.obj)",
-            planar,
-            pm["value"],
-            pm["tolerance"],
-            _agree(planar, pm["value"], pm["tolerance"])
-            and (pm["tolerance"] is None or planar <= pm["tolerance"]),
-        )
-    )
+    ins.checks.append(_measured("planarity, mm (mesh/optimized.obj)", planar, tol["planarity_mm"]))
     fk = tol.get("form_kept")
     relaxed_obj = folder / "mesh" / "relaxed.obj"
     if fk and relaxed_obj.is_file():
@@ -393,24 +315,24 @@ def inspect_package(folder: str | Path, iges: bool = True, progress=None) -> Ins
                 f"rise kept {kept:.0%}, lowest vertex {low:.3g} m",
             )
         )
-    if iges:
-        t = time.perf_counter()
-        call(progress, "inspect: reading assembly.igs")
-        n_iges, iges_valid, iges_vol = _read_iges_solids(folder / "assembly.igs")
-        total = sum(vols.values())
-        ins.checks.append(
-            Check(
-                "solids in assembly.igs (BRep mode)",
-                n_iges,
-                len(els),
-                None,
-                n_iges == len(els) and iges_valid and abs(iges_vol - total) <= 1e-6 * total,
-                "all valid, total volume agrees" if iges_valid else "invalid solids",
-            )
+
+
+def _check_iges(ins: Inspection, folder: Path, n_elements: int, total_m3: float) -> None:
+    """``assembly.igs``: as many valid solids as elements, the same total volume."""
+    from ..cad.read import read_iges_solids
+
+    n_iges, iges_valid, iges_vol_mm3 = read_iges_solids(folder / "assembly.igs")
+    iges_vol = iges_vol_mm3 * MM**3
+    ins.checks.append(
+        Check(
+            "solids in assembly.igs (BRep mode)",
+            n_iges,
+            n_elements,
+            None,
+            n_iges == n_elements and iges_valid and abs(iges_vol - total_m3) <= 1e-6 * total_m3,
+            "all valid, total volume agrees" if iges_valid else "invalid solids",
         )
-        ins.seconds["read_iges"] = time.perf_counter() - t
-    ins.seconds["total"] = time.perf_counter() - t0
-    return ins
+    )
 
 
 def _side_normal(faces, V: np.ndarray, j: int) -> np.ndarray:
@@ -422,72 +344,12 @@ def _side_normal(faces, V: np.ndarray, j: int) -> np.ndarray:
     raise InspectionError("a side face of a solid is missing")
 
 
-def _read_iges_solids(path: Path):
-    from OCP.BRepCheck import BRepCheck_Analyzer
-    from OCP.IFSelect import IFSelect_RetDone
-    from OCP.IGESControl import IGESControl_Reader
-    from OCP.TopAbs import TopAbs_SOLID
-    from OCP.TopExp import TopExp_Explorer
-
-    from ..cad.export import solid_volume
-
-    if not path.is_file():
-        raise InspectionError(f"{path} is missing")
-    r = IGESControl_Reader()
-    if r.ReadFile(str(path)) != IFSelect_RetDone:
-        raise InspectionError(f"cannot read {path}")
-    r.TransferRoots()
-    shape = r.OneShape()
-    n, valid, vol = 0, True, 0.0
-    ex = TopExp_Explorer(shape, TopAbs_SOLID)
-    while ex.More():
-        s = ex.Current()
-        n += 1
-        valid &= BRepCheck_Analyzer(s).IsValid()
-        vol += solid_volume(s) * MM**3
-        ex.Next()
-    return n, bool(valid), vol
-
-
 def _surface_deviation(folder: Path, man: dict) -> float:
-    """Largest distance of the optimized mesh's vertices (read from ``mesh/optimized.obj``)
+    """Largest distance (m) of the optimized mesh's vertices (read from ``mesh/optimized.obj``)
     to the surface and boundary curves of ``surface.step``."""
-    from OCP.BRep import BRep_Tool
-    from OCP.BRepAdaptor import BRepAdaptor_Curve
-    from OCP.Extrema import Extrema_ExtPC, Extrema_GenLocateExtPS
-    from OCP.GeomAdaptor import GeomAdaptor_Surface
-    from OCP.gp import gp_Pnt
-    from OCP.IFSelect import IFSelect_RetDone
-    from OCP.STEPControl import STEPControl_Reader
-    from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE
-    from OCP.TopExp import TopExp_Explorer
-    from OCP.TopoDS import TopoDS
-
+    from ..cad.read import surface_deviation_mm
     from .obj import read_obj, read_vertex_ids, tags_path
 
-    r = STEPControl_Reader()
-    path = folder / "surface.step"
-    if r.ReadFile(str(path)) != IFSelect_RetDone:
-        raise InspectionError(f"cannot read {path}")
-    r.TransferRoots()
-    shape = r.OneShape()
-    ex = TopExp_Explorer(shape, TopAbs_FACE)
-    if not ex.More():
-        raise InspectionError(f"{path} holds no surface")
-    face = TopoDS.Face(ex.Current())
-    surf = BRep_Tool.Surface_s(face)
-    face_edges = set()
-    fe = TopExp_Explorer(face, TopAbs_EDGE)
-    while fe.More():
-        face_edges.add(fe.Current().__hash__())
-        fe.Next()
-    curves = []
-    ee = TopExp_Explorer(shape, TopAbs_EDGE)
-    while ee.More():
-        e = TopoDS.Edge(ee.Current())
-        if e.__hash__() not in face_edges:
-            curves.append(BRepAdaptor_Curve(e))
-        ee.Next()
     obj = read_obj(folder / "mesh" / "optimized.obj")
     x = obj.vertices
     support = set(read_vertex_ids(tags_path(folder / "mesh" / "optimized.obj"), "support").tolist())
@@ -502,31 +364,4 @@ def _surface_deviation(folder: Path, man: dict) -> float:
     for c in chains:
         in_chain[c["vertices"]] = True
     on_curve &= in_chain
-    ad = GeomAdaptor_Surface(surf)
-    ext = Extrema_GenLocateExtPS(ad, 1e-12, 1e-12)
-    worst = 0.0
-    for i in np.flatnonzero(~on_curve):
-        p = x[i] / MM
-        q = gp_Pnt(*map(float, p))
-        ext.Perform(q, float(x[i, 0]), float(x[i, 1]))  # on the height field u = x, v = y (metres)
-        if not ext.IsDone():
-            raise InspectionError(f"projection of vertex {i} on surface.step failed")
-        worst = max(worst, np.sqrt(ext.SquareDistance()) * MM)
-    for i in np.flatnonzero(on_curve):
-        q = gp_Pnt(*map(float, x[i] / MM))
-        best = np.inf
-        for ca in curves:
-            # a global search: a local one started from a few samples can settle on
-            # the far side of a closed boundary loop
-            gx = Extrema_ExtPC(q, ca, 1e-12)
-            ends = [
-                q.Distance(ca.Value(ca.FirstParameter())),
-                q.Distance(ca.Value(ca.LastParameter())),
-            ]
-            dd = min(ends)
-            if gx.IsDone():
-                for j in range(1, gx.NbExt() + 1):
-                    dd = min(dd, float(np.sqrt(gx.SquareDistance(j))))
-            best = min(best, dd)
-        worst = max(worst, best * MM)
-    return float(worst)
+    return surface_deviation_mm(folder / "surface.step", x / MM, on_curve) * MM

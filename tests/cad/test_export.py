@@ -140,11 +140,15 @@ def test_bom(c2_48_package):
 
 
 def test_iges_keeps_solids(c2_48_package):
-    from fabshell.io.inspection import _read_iges_solids
+    """``assembly.igs`` read back by OCCT's IGES reader: one valid solid per element,
+    and their volumes add up to the elements' (from the manifest's vertices)."""
+    from fabshell.cad.read import read_iges_solids
 
     _, out, m = c2_48_package
-    n, valid, vol = _read_iges_solids(out / "assembly.igs")
+    n, valid, vol_mm3 = read_iges_solids(out / "assembly.igs")
+    ref = sum(volumes(np.vstack([e["bottom"], e["top"]])[None])[0] for e in m["elements"])
     assert n == m["N"] and valid
+    assert vol_mm3 * 1e-9 == pytest.approx(ref, rel=1e-6)
 
 
 def test_inspect_passes_and_catches_a_tampered_manifest(c2_48_package, tmp_path, capsys):
