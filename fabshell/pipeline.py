@@ -15,10 +15,11 @@ import numpy as np
 from .core.geometry import diagonal_distance
 from .core.mesh import QuadMesh
 from .core.progress import call
-from .errors import InputError
+from .elements.metrics import MIN_EDGE_RATIO, vertex_gap_ratios
+from .errors import FormError, InputError, format_ids
 from .io.inputs import ShellInput
 from .shape.fairing import FairingResult, fair
-from .shape.formcheck import FormKept
+from .shape.formcheck import FormKept, folded_in_plan, form_kept
 from .shape.formfind import FormFindOptions, FormFindResult, form_find, form_find_levels
 from .shape.planarize import PlanarizeResult, planarize
 
@@ -156,42 +157,89 @@ def run_shell(
     formfound: bool = False,
     start=None,
 ) -> RunResult:
-    """The whole pipeline of SPEC section 1 for one shell.
+    """The whole pipeline of SPEC section 1 for one shell, stage by stage.
 
     ``formfound``: the input mesh is already form-found (3D); start at
     planarization.  ``start``: a :class:`~fabshell.search.WarmStart` (e.g. the
     package of a run at stricter tolerances) the k search starts from when it
     meets these tolerances.
     """
-    from dataclasses import replace
-
     from .cad.occ import OCCDesign
-    from .elements.hexahedra import BevelMode
-    from .elements.metrics import MIN_EDGE_RATIO, measure, vertex_gap_ratios
-    from .errors import FormError, format_ids
-    from .optim import minimax_bevels, optimize
     from .params import RunParameters
     from .search import MergeSearch
-    from .shape.formcheck import folded_in_plan, form_kept
     from .shape.surface import build_design_surface
     from .shape.symmetry import detect_symmetry, symmetrize
 
     params = params or RunParameters()
     formfound = formfound or bool(shell.source.get("formfound"))
     timings: dict[str, float] = {}
+    stage, relaxed, planar = _planar_shell(shell, formfind_options, progress, formfound, timings)
+    planar, fairing, kept_planar = _hold_form(shell, relaxed, planar, params, progress, timings)
+    _check_start(start, fairing, params)
+    below_ok = params.allow_below_ground or shell.below_ground_allowed
     t = time.perf_counter()
+    sym = detect_symmetry(planar)
+    planar = symmetrize(planar, sym)
+    kept_planar = form_kept(relaxed, planar, params.tol_form_kept, below_ok)
+    timings["symmetry"] = time.perf_counter() - t
+    call(progress, f"symmetry: g = {sym.g}, {sym.n_orbits} orbits")
+    t = time.perf_counter()
+    design = build_design_surface(planar)
+    occ = OCCDesign(design)
+    fit_occ = float(np.max(occ.vertex_distances(planar.vertices)))
+    timings["design_surface"] = time.perf_counter() - t
+    t = time.perf_counter()
+    search = MergeSearch(planar, design, sym, params, progress=progress)
+    result = search.run(start=start)
+    timings["search"] = time.perf_counter() - t
+    call(progress, f"k search: k = {result.k} ({result.established[:60]}...)")
+    t = time.perf_counter()
+    x, bevels, polish = _polish(search, result, params, progress)
+    timings["polish"] = time.perf_counter() - t
+    t = time.perf_counter()
+    optimized, ms, metrics = _final_measure(
+        planar, x, result.assignment, bevels, params, search, design, occ
+    )
+    timings["measure"] = time.perf_counter() - t
+    kept = form_kept(relaxed, optimized, params.tol_form_kept, below_ok)
+    return RunResult(
+        shell=shell,
+        params=params,
+        stage=stage,
+        planar=planar,
+        symmetry=sym,
+        design=design,
+        search=result,
+        optimized=optimized,
+        molds=ms,
+        metrics=metrics,
+        polish=polish,
+        surface_fit_occ_m=fit_occ,
+        timings_s=timings,
+        fairing=fairing,
+        form_kept=kept_planar,
+        form_kept_final=kept,
+    )
+
+
+def _planar_shell(shell, formfind_options, progress, formfound: bool, timings: dict):
+    """Form finding and planarization (or planarization only of a form-found mesh):
+    ``(FormFindStage, relaxed mesh, planar mesh)``."""
     if formfound:
-        stage = None
         planar_res = planarize(shell.mesh, progress=progress)
-        planar = planar_res.mesh
         timings["planarize"] = planar_res.seconds
         stage = FormFindStage(shell, formfind_options or FormFindOptions(), None, planar_res)
-    else:
-        stage = run_formfind(shell, formfind_options, progress)
-        planar = stage.planar.mesh
-        timings["formfind"] = stage.relaxed.seconds
-        timings["planarize"] = stage.planar.seconds
-    relaxed = shell.mesh if formfound else stage.relaxed.mesh
+        return stage, shell.mesh, planar_res.mesh
+    stage = run_formfind(shell, formfind_options, progress)
+    timings["formfind"] = stage.relaxed.seconds
+    timings["planarize"] = stage.planar.seconds
+    return stage, stage.relaxed.mesh, stage.planar.mesh
+
+
+def _hold_form(shell, relaxed: QuadMesh, planar: QuadMesh, params, progress, timings: dict):
+    """The planar shell held to the form found (SPEC section 7), faired where its faces
+    tilt: ``(planar mesh, FairingResult, FormKept)``.  Raises :class:`FormError`
+    for faces turned over in plan or made triangles, and for a form not kept."""
     if shell.source.get("released_supports"):
         release_hint = "release more of each corner (--release-corners with more edges)"
     else:
@@ -231,6 +279,11 @@ def run_shell(
         f"form kept: rise {kept_planar.rise_kept:.0%}, largest vertex move "
         f"{kept_planar.max_move_m:.3g} m",
     )
+    return planar, fairing, kept_planar
+
+
+def _check_start(start, fairing: FairingResult, params) -> None:
+    """A warm start must lie on this run's shell: faired or not as this run is."""
     if start is not None and start.faired is not None and start.faired != fairing.applied:
         # its vertices lie on another shell than this run's
         if start.faired:
@@ -239,24 +292,17 @@ def run_shell(
         else:
             why = "the shell as form-found and this run fairs it"
         raise InputError(f"cannot start the search from {start.source}: it was made on {why}")
-    t = time.perf_counter()
-    sym = detect_symmetry(planar)
-    planar = symmetrize(planar, sym)
-    kept_planar = form_kept(relaxed, planar, params.tol_form_kept, below_ok)
-    timings["symmetry"] = time.perf_counter() - t
-    call(progress, f"symmetry: g = {sym.g}, {sym.n_orbits} orbits")
-    t = time.perf_counter()
-    design = build_design_surface(planar)
-    occ = OCCDesign(design)
-    fit_occ = float(np.max(occ.vertex_distances(planar.vertices)))
-    timings["design_surface"] = time.perf_counter() - t
-    t = time.perf_counter()
-    search = MergeSearch(planar, design, sym, params, progress=progress)
-    result = search.run(start=start)
-    timings["search"] = time.perf_counter() - t
-    call(progress, f"k search: k = {result.k} ({result.established[:60]}...)")
-    # nlopt on F_t under the tolerance constraints, from the search's answer
-    t = time.perf_counter()
+
+
+def _polish(search, result, params, progress) -> tuple[np.ndarray, np.ndarray, dict]:
+    """nlopt on F_t under the tolerance constraints from the search's answer, kept
+    on the search's rule, then the minimax bevels of the final geometry:
+    ``(vertices (n, 3), slot bevels (k, 4), what the polish did)``."""
+    from dataclasses import replace
+
+    from .optim import minimax_bevels, optimize
+    from .params import BevelMode
+
     st = result.state
     a = result.assignment
     prob = search.problem(a, st, st.orbit_label)
@@ -291,12 +337,17 @@ def run_shell(
             if m_lp.feasible or not m_old.feasible:
                 bevels = b_lp
                 polish["minimax_facing_rad"] = dev
-    timings["polish"] = time.perf_counter() - t
-    # final figures: solids from NumPy, distances on the OCCT surface and curves
-    t = time.perf_counter()
-    optimized = planar.with_vertices(x)
-    from .elements.molds import build_molds
+    return x, bevels, polish
 
+
+def _final_measure(planar: QuadMesh, x, a, bevels, params, search, design, occ):
+    """The final figures: solids from NumPy, distances on the OCCT surface and curves:
+    ``(optimized mesh, MoldSet, Metrics)``."""
+    from .elements.metrics import measure
+    from .elements.molds import build_molds
+    from .params import BevelMode
+
+    optimized = planar.with_vertices(x)
     ms = build_molds(optimized, x, a, bevels, params.thickness_m, search.mode)
     d = occ.vertex_distances(x)
     e = optimized.edges
@@ -317,23 +368,4 @@ def run_shell(
         params.thickness_m,
         outline_only=search.mode is BevelMode.EXACT,
     )
-    timings["measure"] = time.perf_counter() - t
-    kept = form_kept(relaxed, optimized, params.tol_form_kept, below_ok)
-    return RunResult(
-        shell=shell,
-        params=params,
-        stage=stage,
-        planar=planar,
-        symmetry=sym,
-        design=design,
-        search=result,
-        optimized=optimized,
-        molds=ms,
-        metrics=metrics,
-        polish=polish,
-        surface_fit_occ_m=fit_occ,
-        timings_s=timings,
-        fairing=fairing,
-        form_kept=kept_planar,
-        form_kept_final=kept,
-    )
+    return optimized, ms, metrics
