@@ -10,10 +10,18 @@ from __future__ import annotations
 
 import os
 from dataclasses import asdict, dataclass, fields
+from enum import Enum
 from typing import NamedTuple
 
-from .elements.hexahedra import BevelMode
 from .errors import InputError
+
+
+class BevelMode(str, Enum):
+    """How side faces are tilted (SPEC section 7)."""
+
+    PRISM = "prism"  #: all bevels 0 (paper eq. 15 as written)
+    MOLD = "mold"  #: one bevel per cluster edge slot, shared by every member (default)
+    EXACT = "exact"  #: each side face on the bisector of its contact
 
 
 class Parameter(NamedTuple):

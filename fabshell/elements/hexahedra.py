@@ -25,20 +25,11 @@ the bisector plane (the ``exact`` mode).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from enum import Enum
 
 import numpy as np
 
 from ..core.geometry import best_fit_planes, cross, project_to_planes
 from ..core.mesh import QuadMesh
-
-
-class BevelMode(str, Enum):
-    """How side faces are tilted (SPEC section 7)."""
-
-    PRISM = "prism"  #: all bevels 0 (paper eq. 15 as written)
-    MOLD = "mold"  #: one bevel per cluster edge slot, shared by every member (default)
-    EXACT = "exact"  #: each side face on the bisector of its contact
 
 
 @dataclass(frozen=True)

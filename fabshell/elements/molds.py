@@ -18,7 +18,8 @@ import numpy as np
 from ..core.assignment import Assignment
 from ..core.geometry import apply_rigid, best_fit_planes, kabsch, project_to_planes, rigid_matrix
 from ..core.mesh import QuadMesh
-from .hexahedra import BevelMode, Elements, build_elements, exact_bevels, mold_frames
+from ..params import BevelMode
+from .hexahedra import Elements, build_elements, exact_bevels, mold_frames
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import scipy.sparse as sp
 
-from ..elements.hexahedra import BevelMode
+from ..params import BevelMode
 from .terms import (
     contact_folds,
     half_fold_means,

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.mesh import QuadMesh, VertexTag
+from ..elements.metrics import MIN_AREA_RATIO
 
 
 def optimization_free_mask(mesh: QuadMesh) -> np.ndarray:
@@ -23,6 +24,10 @@ def optimization_free_mask(mesh: QuadMesh) -> np.ndarray:
     free[sup, 2] = False
     free[sup & ~mesh.boundary_vertex_mask] = False
     return free
+
+
+# How far inside the measure's collapse guard the optimizer keeps every face's area.
+AREA_RATIO_MARGIN = 0.05
 
 
 @dataclass(frozen=True)
@@ -40,7 +45,9 @@ class InternalTolerances:
     surface_m: float | None
     facing_rad: float | None
     area_spread: float | None
-    min_area_ratio: float = 0.55
+    # the collapse guard the measure applies (metrics.MIN_AREA_RATIO), aimed inside by
+    # AREA_RATIO_MARGIN so that a converged point is not measured at the guard itself
+    min_area_ratio: float = MIN_AREA_RATIO + AREA_RATIO_MARGIN
     nominal_feature_m: float = 1e-3
 
 

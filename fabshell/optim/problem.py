@@ -61,8 +61,8 @@ from ..core.assignment import Assignment
 from ..core.geometry import cross, diagonal_distance_grad
 from ..core.mesh import QuadMesh, VertexTag
 from ..core.sparse import FixedPattern, SPDFactor
-from ..elements.hexahedra import BevelMode
 from ..elements.metrics import contacts
+from ..params import BevelMode
 from ..shape.surface import DesignSurface
 from ..shape.symmetry import SymmetricParam, Symmetry, contact_orbits, param_matrix
 from .options import InternalTolerances, OptimizeOptions, optimization_free_mask

@@ -13,7 +13,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..core.sparse import FixedPattern
-from ..elements.hexahedra import BevelMode
+from ..params import BevelMode
 from .terms import (
     Terms,
 )

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..elements.hexahedra import BevelMode
+from ..params import BevelMode
 from .terms import (
     ks_aggregate,
     scatter_to_vertices,

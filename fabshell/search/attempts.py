@@ -210,7 +210,7 @@ class Attempts:
                 out.add(i)
         return out
 
-    def _attempt_each(
+    def attempt_each(
         self,
         st: SearchState,
         groups: list,
@@ -220,7 +220,7 @@ class Attempts:
     ) -> SearchState | None:
         """Try each merge group (a pair and its mirror image) alone from ``st`` in this
         process, in order, up to the first feasible one; the infeasible ones are
-        marked failed.  (Several processes: :meth:`_attempt_stream`.)"""
+        marked failed.  (Several processes: :meth:`attempt_stream`.)"""
         for grp in groups:
             new, _, _ = self.attempt(st, grp, note, give_up=True, mu0=mu0, guarded=guarded)
             self._outcome(st, grp, new, self.records[-1], mu0, guarded)
@@ -238,7 +238,7 @@ class Attempts:
         failed, is offered to the heavier damping's pass), or, with ``mu0``, that the
         heavier damping failed too, or, with ``guarded`` other than the path's, that
         the other least squares failed too."""
-        key = self._pair_key(st, grp[0])
+        key = self.pair_key(st, grp[0])
         if guarded is not None and guarded != self.guarded:
             if new is None:
                 self.other_failed[key] = self.version
@@ -253,7 +253,7 @@ class Attempts:
             if "surface_deviation_m" in rec.metrics:  # measured: not given up
                 self.near_miss[key] = self.version
 
-    def _attempt_stream(
+    def attempt_stream(
         self,
         st: SearchState,
         cands: list,
@@ -282,7 +282,7 @@ class Attempts:
         tried again from the new geometry)."""
 
         def group(c) -> list:
-            grp = self._with_mirror(st, c)
+            grp = self.with_mirror(st, c)
             return (self._resolve_groups(st, [grp]) or [grp])[0] if resolve else grp
 
         failed = 0
@@ -290,7 +290,7 @@ class Attempts:
             for c in cands:
                 if stop.reached(self.attempts_read):
                     break
-                new = self._attempt_each(st, [group(c)], note, mu0, guarded)
+                new = self.attempt_each(st, [group(c)], note, mu0, guarded)
                 if new is not None:
                     return new, failed
                 failed += 1
@@ -334,6 +334,17 @@ class Attempts:
             call(self.progress, f"k search: k = {winner.k} feasible")
         return winner, failed
 
+    def close_workers(self) -> None:
+        """Shut the worker processes down (they are forked again when next needed)."""
+        if self._pool is not None:
+            self._pool.shutdown(cancel_futures=True)
+            self._pool = None
+
+    @property
+    def pending_run_ahead(self) -> int:
+        """Groups run ahead in the workers whose results were not read yet."""
+        return len(self._ahead)
+
     def _worker_pool(self):
         """The worker processes (forked on first use: they inherit this search)."""
         if self._pool is None:
@@ -342,7 +353,7 @@ class Attempts:
 
             workers.WORKER_SEARCH = self
             self._fork_starts = (
-                {key: dict(c) for key, c in self.design._cache.items()},
+                self.design.warm_starts(),
                 self.evaluator.centroid_uv,
             )
             self._pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("fork"))
@@ -356,11 +367,10 @@ class Attempts:
         starts from the same state, and a search gives the same vertices to the
         last bit every time."""
         cache, centroid_uv = self._fork_starts
-        self.design._cache.clear()
-        self.design._cache.update({key: dict(c) for key, c in cache.items()})
+        self.design.restore_warm_starts(cache)
         self.evaluator.centroid_uv = centroid_uv
 
-    def _try_groups(self, st: SearchState, groups: list, note: str):
+    def try_groups(self, st: SearchState, groups: list, note: str):
         """Merge ``groups`` (each a pair and its mirror image); on failure drop the groups
         with violations, else bisect.  Returns ``(state, accepted, failed)`` counts."""
         try:

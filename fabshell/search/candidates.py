@@ -101,7 +101,7 @@ class CandidateOrder:
             )
         cands, seen = [], set()
         for c in ordered:
-            key = self._pair_key(st, c)
+            key = self.pair_key(st, c)
             if key in failed or key in seen:  # failed, or the mirror image of one listed
                 continue
             seen.add(key)
@@ -111,7 +111,7 @@ class CandidateOrder:
     def _noise(self, st: SearchState, c) -> float:
         """``u`` in [0, 1) of the pair ``c`` of sets in ``st`` for :attr:`order_noise`:
         a hash of the pair's orbits (the same for its mirror image), the seed and the path."""
-        key = sorted(min(orbits) for orbits in self._pair_key(st, c))
+        key = sorted(min(orbits) for orbits in self.pair_key(st, c))
         seed, path = self.order_noise
         return zlib.crc32(f"{seed}:{path}:{key}".encode()) / 2.0**32
 
@@ -133,11 +133,11 @@ class CandidateOrder:
         lab = np.unique(lab, return_inverse=True)[1]
         return lab, perm
 
-    def _disjoint_groups(self, st: SearchState, cands, n: int) -> list:
+    def disjoint_groups(self, st: SearchState, cands, n: int) -> list:
         """The first ``n`` candidates, each with its mirror image, sharing no set."""
         groups, used = [], set()
         for c in cands:
-            group = self._with_mirror(st, c)
+            group = self.with_mirror(st, c)
             sets = {int(st.orbit_label[x]) for g in group for x in (g.orbit_a, g.orbit_b)}
             if sets & used:
                 continue
@@ -147,7 +147,7 @@ class CandidateOrder:
                 break
         return groups
 
-    def _with_mirror(self, st: SearchState, c) -> list:
+    def with_mirror(self, st: SearchState, c) -> list:
         """The pair ``c`` and, keeping the shell mirror-symmetric, its mirror image."""
         if not self.mirror:
             return [c]
@@ -183,7 +183,7 @@ class CandidateOrder:
             used |= flat
         return out
 
-    def _pair_key(self, st: SearchState, c) -> frozenset:
+    def pair_key(self, st: SearchState, c) -> frozenset:
         """A pair of sets as orbit sets, the same for its mirror image (which behaves the same)."""
         sa, sb = int(st.orbit_label[c.orbit_a]), int(st.orbit_label[c.orbit_b])
         keys = self._pair_keys_of
@@ -196,7 +196,7 @@ class CandidateOrder:
         return key
 
     def _orbit_pair_key(self, ma: frozenset, mb: frozenset) -> frozenset:
-        """:meth:`_pair_key` of the sets with orbits ``ma`` and ``mb``."""
+        """:meth:`pair_key` of the sets with orbits ``ma`` and ``mb``."""
         key = frozenset((ma, mb))
         mo = self.sym.mirror_orbit
         if self.mirror:

@@ -37,15 +37,13 @@ class Conclusion:
         """The :class:`~fabshell.search.state.SearchResult` of the final state ``st``."""
         final = self.candidates(st, {}, self.reach)
         n_cand = len(final)
-        n_final = sum(
-            1 for c in final if self.failed.get(self._pair_key(st, c), -1) == self.version
-        )
+        n_final = sum(1 for c in final if self.failed.get(self.pair_key(st, c), -1) == self.version)
         # this geometry's near misses tried again with the heavier damping (a merge
         # tried so first, as an earlier geometry's near miss, counts when it is one here)
         n_heavy = sum(
             1
             for c in final
-            if self.heavy_failed.get(key := self._pair_key(st, c), -1)
+            if self.heavy_failed.get(key := self.pair_key(st, c), -1)
             == self.near_miss.get(key, -2)
             == self.version
         )
@@ -55,7 +53,7 @@ class Conclusion:
         n_other = sum(
             1
             for c in self.candidates(st, {}, self.tuning.verify_neighbors)
-            if self.other_failed.get(self._pair_key(st, c), -1) == self.version
+            if self.other_failed.get(self.pair_key(st, c), -1) == self.version
         )
         if n_other:
             retries.append(
@@ -79,6 +77,11 @@ class Conclusion:
             r0 = min(passes)
             scope = "every pair of sets" if r0 >= st.k - 1 else f"each set with its {r0} nearest"
             when = f"the pass of {scope} was complete {passes[r0]:.1f} s into the search"
+        budget_text = (
+            f"attempt budget of {max_attempts}"
+            if self.deadline.attempts_reached(self.attempts_read)
+            else f"time budget of {budget:.0f} s"
+        )
         if not metrics.feasible:
             est = (
                 f"no k met every tolerance: even one set per symmetry orbit (k = N/g = "
@@ -87,12 +90,10 @@ class Conclusion:
                 else f"no k met every tolerance at the end (k = {st.k} fails "
                 f"{', '.join(metrics.failing())})"
             )
+            if out_of_time:  # the optimizer had not been given the chance to repair it
+                est += f" when the {budget_text} was reached; a larger budget may find one"
         elif out_of_time:
-            spent = (
-                f"attempt budget of {max_attempts} reached"
-                if self.deadline.attempts_reached(self.attempts_read)
-                else f"time budget of {budget:.0f} s reached"
-            )
+            spent = f"{budget_text} reached"
             est = (
                 f"{spent} at k = {st.k} (feasible): k_min <= {st.k}; "
                 f"{n_final} of the {n_cand} candidate merges to k = {st.k - 1} ({reach}) were "

@@ -9,11 +9,10 @@ import numpy as np
 from ..core.assignment import Assignment
 from ..core.geometry import face_areas
 from ..core.mesh import QuadMesh
-from ..elements.hexahedra import BevelMode
 from ..elements.metrics import Metrics, VertexMetrics, measure, measure_vertices
 from ..elements.molds import MoldSet, build_molds
 from ..optim import CongruenceProblem, InternalTolerances, OptimizeOptions, minimax_bevels
-from ..params import RunParameters
+from ..params import BevelMode, RunParameters
 from ..shape.surface import DesignSurface
 from ..shape.symmetry import Symmetry
 from .state import SearchState

@@ -31,17 +31,17 @@ class FinalPass:
         return [
             c
             for c in self.candidates(st, {}, self.tuning.verify_neighbors)
-            if self.other_failed.get(self._pair_key(st, c), -1) != self.version
+            if self.other_failed.get(self.pair_key(st, c), -1) != self.version
         ]
 
-    def _carried_near_misses(self, st: SearchState, cands: list) -> list:
+    def carried_near_misses(self, st: SearchState, cands: list) -> list:
         """The final pass's first tries on a new geometry after the heavier damping found
         the last merge: the next few candidates (in order) that were near misses on an
         earlier geometry (measured and failed with the default damping) and have
         not failed the heavier damping since, nor been tried on this geometry."""
         out = []
         for c in cands:
-            key = self._pair_key(st, c)
+            key = self.pair_key(st, c)
             miss = self.near_miss.get(key, -1)
             if (
                 0 <= miss != self.version
@@ -53,7 +53,7 @@ class FinalPass:
                     break
         return out
 
-    def _final_pass_order(self, st: SearchState, cands: list) -> list:
+    def final_pass_order(self, st: SearchState, cands: list) -> list:
         """The final pass's order of its candidate merges: those never tried alone
         first, in their order of shape, then the others by how far their last
         attempt missed, nearest first (a stable sort; ``missed_by``).
@@ -66,7 +66,7 @@ class FinalPass:
         earlier geometry, after 42 failures: third by this order.  On whole
         120 s searches no clear effect either way (docs/decisions.md).
         """
-        return sorted(cands, key=lambda c: self.missed_by.get(self._pair_key(st, c), -1.0))
+        return sorted(cands, key=lambda c: self.missed_by.get(self.pair_key(st, c), -1.0))
 
     def _missed(self, new: SearchState | None, rec: SearchRecord) -> float:
         """How far an attempt missed (``missed_by``): 0 kept, else its largest optimizer
@@ -78,6 +78,6 @@ class FinalPass:
         return excess(rec.optimizer_worst, dict(self.opt.give_up_limits))
 
     def _fail(self, st: SearchState, c) -> None:
-        key = self._pair_key(st, c)
+        key = self.pair_key(st, c)
         self.failed[key] = self.version
         self.tries[key] = self.tries.get(key, 0) + 1

@@ -3,13 +3,13 @@ and docs/search.md.
 
 :class:`MergeSearch` is the search's state and its loop: the start (the
 orbits, a warm start), the rounds of batches and the final pass
-(``_merge_loop``), the path's bookkeeping (``PathBook`` through ``InBook``
+(``merge_loop``), the path's bookkeeping (``PathBook`` through ``InBook``
 attributes).  What it offers, how it tries, its later paths, the final pass's
 order and how it ends are mixins, one module each: :mod:`.candidates`,
 :mod:`.attempts`, :mod:`.paths`, :mod:`.final_pass`, :mod:`.established`;
 its tuning constants are :class:`~fabshell.search.tuning.SearchTuning`.
 
-``_merge_loop`` is ~130 lines: the rounds and the final pass are one loop
+``merge_loop`` is ~130 lines: the rounds and the final pass are one loop
 because a final-pass merge kept may send the search back to the rounds (or
 on with the pass, ``chain_final_pass``), and both read and write the same
 batch size, streak and reach.
@@ -24,7 +24,6 @@ import numpy as np
 from ..core.assignment import Assignment
 from ..core.mesh import QuadMesh
 from ..core.progress import call
-from ..elements.hexahedra import BevelMode
 from ..elements.metrics import Metrics, VertexMetrics
 from ..errors import InputError, format_ids
 from ..optim import (
@@ -32,7 +31,7 @@ from ..optim import (
     OptimizeOptions,
     minimax_bevels,
 )
-from ..params import RunParameters
+from ..params import BevelMode, RunParameters
 from ..shape.surface import DesignSurface
 from ..shape.symmetry import Symmetry
 from .attempts import Attempts
@@ -208,9 +207,7 @@ class MergeSearch(CandidateOrder, Attempts, FinalPass, Paths, Conclusion):
         try:
             return self._run(max_seconds, start)
         finally:
-            if self._pool is not None:
-                self._pool.shutdown(cancel_futures=True)
-                self._pool = None
+            self.close_workers()
 
     def _run(self, max_seconds: float | None, start: WarmStart | None) -> SearchResult:
         """The search within ``max_seconds`` (default: the parameters' budget).
@@ -262,7 +259,8 @@ class MergeSearch(CandidateOrder, Attempts, FinalPass, Paths, Conclusion):
             st, rounds, out_of_time = self._merge(st, first_pass_only=first_only)
         else:
             switch_at = Stop(
-                t_start + 0.5 * budget, None if max_attempts is None else max_attempts // 2
+                t_start + self.tuning.warm_start_share * budget,
+                None if max_attempts is None else int(self.tuning.warm_start_share * max_attempts),
             )
             st, rounds, out_of_time = self._merge(
                 st, switch=(switch_at, warm.k), first_pass_only=first_only
@@ -311,8 +309,8 @@ class MergeSearch(CandidateOrder, Attempts, FinalPass, Paths, Conclusion):
     pass_complete = InBook("pass_complete")
     pass_complete_k = InBook("pass_complete_k")
     reach = InBook("reach")
-    _carried_version = InBook("carried_version")
-    _heavy_found_last = InBook("heavy_found_last")
+    carried_version = InBook("carried_version")
+    heavy_found_last = InBook("heavy_found_last")
     guarded = InBook("guarded")
 
     def _merge(
@@ -335,9 +333,9 @@ class MergeSearch(CandidateOrder, Attempts, FinalPass, Paths, Conclusion):
         self.book = PathBook(
             self.guarded if guarded is None else guarded, self.tuning.verify_neighbors
         )
-        return self._merge_loop(st, switch, first_pass_only, verifying=False)
+        return self.merge_loop(st, switch, first_pass_only, verifying=False)
 
-    def _merge_loop(self, st: SearchState, switch, first_pass_only: bool, verifying: bool):
+    def merge_loop(self, st: SearchState, switch, first_pass_only: bool, verifying: bool):
         """:meth:`_merge`'s rounds and final passes, on the bookkeeping as it is
         (:attr:`book`).  ``verifying``: begin with the final passes (to
         widen those of a search that stopped at ``st``)."""
@@ -357,19 +355,19 @@ class MergeSearch(CandidateOrder, Attempts, FinalPass, Paths, Conclusion):
                 # geometry)
                 cands = self.candidates(st, {}, self.reach)
                 carried = []
-                if self._heavy_found_last and self._carried_version != self.version:
-                    self._carried_version = self.version  # once per geometry
-                    carried = self._carried_near_misses(st, cands)
+                if self.heavy_found_last and self.carried_version != self.version:
+                    self.carried_version = self.version  # once per geometry
+                    carried = self.carried_near_misses(st, cands)
                 other = False  # the last stage: the path's other least squares
                 if carried:
                     todo, heavy = carried, True
                 else:
-                    todo = self._final_pass_order(
+                    todo = self.final_pass_order(
                         st,
                         [
                             c
                             for c in cands
-                            if self.failed.get(self._pair_key(st, c), -1) != self.version
+                            if self.failed.get(self.pair_key(st, c), -1) != self.version
                         ],
                     )
                     heavy = not todo
@@ -381,7 +379,7 @@ class MergeSearch(CandidateOrder, Attempts, FinalPass, Paths, Conclusion):
                         todo = [
                             c
                             for c in cands
-                            if self.near_miss.get(key := self._pair_key(st, c), -1) == self.version
+                            if self.near_miss.get(key := self.pair_key(st, c), -1) == self.version
                             and self.heavy_failed.get(key, -1) != self.version
                         ]
                 if not todo:
@@ -413,7 +411,7 @@ class MergeSearch(CandidateOrder, Attempts, FinalPass, Paths, Conclusion):
                 stop = self.deadline
                 if switch is not None and st.k > switch[1]:  # not yet switch[0] (loop top)
                     stop = stop.earlier(switch[0])
-                new, _ = self._attempt_stream(
+                new, _ = self.attempt_stream(
                     st,
                     todo,
                     f"final pass ({self.tuning.verify_neighbors if other else self.reach} nearest)"
@@ -426,7 +424,7 @@ class MergeSearch(CandidateOrder, Attempts, FinalPass, Paths, Conclusion):
                 )
                 if new is None:
                     continue
-                self._heavy_found_last = heavy
+                self.heavy_found_last = heavy
                 # a success continues the pass from the new geometry (not the batches:
                 # chain_final_pass)
                 st, verifying, streak, batch = new, self.tuning.chain_final_pass, 0, 2
@@ -435,19 +433,19 @@ class MergeSearch(CandidateOrder, Attempts, FinalPass, Paths, Conclusion):
             cands = [
                 c
                 for c in self.candidates(st, self.failed)
-                if self.tries.get(self._pair_key(st, c), 0) < self.tuning.max_tries
+                if self.tries.get(self.pair_key(st, c), 0) < self.tuning.max_tries
             ]
             if not cands:
                 verifying = True
                 continue
             rounds += 1
-            groups = self._disjoint_groups(st, cands, batch)
+            groups = self.disjoint_groups(st, cands, batch)
             n = sum(len(g) for g in groups)
             call(self.progress, f"k search: k = {st.k}, round {rounds}: {n} merges")
             if len(groups) == 1 and self.workers > 1:
                 # single merges: stream the next candidates through the workers,
                 # up to the first feasible one or the end of the streak
-                new, bad = self._attempt_stream(
+                new, bad = self.attempt_stream(
                     st,
                     cands[: self.tuning.max_streak - streak],
                     f"round {rounds}, single merges side by side",
@@ -457,13 +455,13 @@ class MergeSearch(CandidateOrder, Attempts, FinalPass, Paths, Conclusion):
                 )
                 st, ok, bad = (st, 0, bad) if new is None else (new, 1, 0)
             else:
-                st, ok, bad = self._try_groups(st, groups, f"round {rounds}")
+                st, ok, bad = self.try_groups(st, groups, f"round {rounds}")
             if ok == 0 and bad == 0:  # nothing could be tried: do not offer these again
                 for grp in groups:
                     self._fail(st, grp[0])
                 bad = len(groups)
             if ok:
-                self._heavy_found_last = False
+                self.heavy_found_last = False
             streak = 0 if ok else streak + bad
             batch = min(2 * batch, max(2, st.k // 2)) if bad == 0 else max(1, ok)
             if streak >= self.tuning.max_streak:

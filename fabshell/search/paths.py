@@ -79,7 +79,7 @@ class Paths:
             # time left: the best path's final passes widen (4, 8, ... nearest, every
             # pair); a success there resumes its batches
             n_rec = len(self.records)
-            st, more, oot_best = self._merge_loop(st, None, False, verifying=True)
+            st, more, oot_best = self.merge_loop(st, None, False, verifying=True)
             rounds += more
             self._label_path(n_rec, i + 1)
             paths[i]["widened"] = {

@@ -7,16 +7,27 @@ from __future__ import annotations
 from ..optim import InternalTolerances
 from ..params import RunParameters
 
+# The optimizer aims inside each reported tolerance by these factors, because
+# its aggregates bound the largest violation only approximately and the
+# metrics are measured afterwards on the solids, where they must pass.  The
+# congruence target is on the molds' edge lengths and diagonals, whose errors
+# add up in a vertex's (the reported congruence is a vertex distance).
+CONGRUENCE_MARGIN = 0.5
+PLANARITY_MARGIN = 0.8
+SURFACE_MARGIN = 0.9
+FACING_MARGIN = 0.9
+VOLUME_MARGIN = 0.8
+
 
 def internal_tolerances(params: RunParameters) -> InternalTolerances:
-    """The optimizer's targets, inside the reported tolerances (see optimize.InternalTolerances)."""
+    """The optimizer's targets, inside the reported tolerances (:class:`~fabshell.optim.options.InternalTolerances`)."""
     t = params.tolerances
     return InternalTolerances(
-        feature_m=None if t.congruence_mm is None else 0.5 * t.congruence_mm * 1e-3,
-        planar_m=None if t.planar_mm is None else 0.8 * t.planar_mm * 1e-3,
-        surface_m=None if t.surface_m is None else 0.9 * t.surface_m,
-        facing_rad=None if t.facing_rad is None else 0.9 * t.facing_rad,
-        area_spread=None if t.volume_spread is None else 0.8 * t.volume_spread,
+        feature_m=None if t.congruence_mm is None else CONGRUENCE_MARGIN * t.congruence_mm * 1e-3,
+        planar_m=None if t.planar_mm is None else PLANARITY_MARGIN * t.planar_mm * 1e-3,
+        surface_m=None if t.surface_m is None else SURFACE_MARGIN * t.surface_m,
+        facing_rad=None if t.facing_rad is None else FACING_MARGIN * t.facing_rad,
+        area_spread=None if t.volume_spread is None else VOLUME_MARGIN * t.volume_spread,
     )
 
 

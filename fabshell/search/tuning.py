@@ -47,3 +47,6 @@ class SearchTuning:
     # After the heavier damping found a merge, the next pass begins with this
     # many (per worker) earlier near misses, with that damping.
     carried_per_pass: int = 3
+    # With a warm start that meets the tolerances, the share of the budget (time and
+    # attempts) the search from the orbits gets before it goes on from the smaller.
+    warm_start_share: float = 0.5

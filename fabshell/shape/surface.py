@@ -433,6 +433,16 @@ class DesignSurface:
     curve_fit_max_deviation_m: float
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
+    def warm_starts(self) -> dict:
+        """A copy of the closest-point queries' warm starts (see :meth:`foot_points`)."""
+        return {key: dict(c) for key, c in self._cache.items()}
+
+    def restore_warm_starts(self, starts: dict) -> None:
+        """The warm starts as :meth:`warm_starts` returned them: the next queries
+        start where those did, to the last bit."""
+        self._cache.clear()
+        self._cache.update({key: dict(c) for key, c in starts.items()})
+
     def foot_points(self, x: np.ndarray, ids: np.ndarray | None = None) -> np.ndarray:
         """Each vertex's closest point on its target (surface or curve).
 

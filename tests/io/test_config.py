@@ -123,7 +123,7 @@ def test_parameter_reference_in_docs_is_current():
 
     from fabshell.cli import parameter_table
 
-    doc = (Path(__file__).parents[1] / "docs" / "parameters.md").read_text(encoding="utf-8")
+    doc = (Path(__file__).parents[2] / "docs" / "parameters.md").read_text(encoding="utf-8")
     start = doc.index("<!-- generated: fabshell.cli.parameter_table() -->\n")
     body = doc[start:].split("\n", 1)[1].split("<!-- end generated -->")[0]
     assert body == parameter_table(), "docs/parameters.md is stale: regenerate it"

@@ -9,7 +9,6 @@ from conftest import formfound
 from fabshell.core.assignment import Assignment
 from fabshell.core.geometry import face_areas
 from fabshell.elements.clustering import cluster
-from fabshell.elements.hexahedra import BevelMode
 from fabshell.optim import (
     CongruenceProblem,
     InternalTolerances,
@@ -17,6 +16,7 @@ from fabshell.optim import (
     minimax_bevels,
     optimize,
 )
+from fabshell.params import BevelMode
 from fabshell.shape.surface import build_design_surface
 from fabshell.shape.symmetry import detect_symmetry, symmetrize
 

@@ -73,34 +73,32 @@ def test_final_pass_stream_reads_results_in_order():
     st = s1.initial_state()
     cands = s1.candidates(st, {}, st.k - 1)
     near = s1.candidates(st, {}, 2)[0]
-    far = [c for c in cands[::-1] if s1._pair_key(st, c) != s1._pair_key(st, near)][:5]
+    far = [c for c in cands[::-1] if s1.pair_key(st, c) != s1.pair_key(st, near)][:5]
     order = far + [near] + far[:2]  # five that fail, the one that works, two more
     try:
         n0 = len(s2.records)
-        won, failed = s2._attempt_stream(st, order, "test", Stop(float("inf")))
+        won, failed = s2.attempt_stream(st, order, "test", Stop(float("inf")))
     finally:
-        s2._pool.shutdown()
-        s2._pool = None
+        s2.close_workers()
     recs = s2.records[n0:]
     assert [r.feasible for r in recs] == [False] * 5 + [True] and failed == 5
-    assert all(s2.failed[s2._pair_key(st, c)] == 0 for c in far)
-    assert s2.version == 1 and s2._pair_key(st, near) not in s2.failed
+    assert all(s2.failed[s2.pair_key(st, c)] == 0 for c in far)
+    assert s2.version == 1 and s2.pair_key(st, near) not in s2.failed
     alone = None
     for c in order:
-        alone = s1._attempt_each(st, [s1._with_mirror(st, c)], "test")
+        alone = s1.attempt_each(st, [s1.with_mirror(st, c)], "test")
         if alone is not None:
             break
     np.testing.assert_array_equal(won.orbit_label, alone.orbit_label)
     np.testing.assert_allclose(won.x, alone.x, atol=1e-9)
     # past the stop time nothing is started
     n1 = len(s2.records)
-    assert s2._attempt_stream(st, order, "test", Stop(0.0)) == (None, 0) and len(s2.records) == n1
-    s2._pool.shutdown()
-    s2._pool = None
+    assert s2.attempt_stream(st, order, "test", Stop(0.0)) == (None, 0) and len(s2.records) == n1
+    s2.close_workers()
 
 
 def _split_in_one_and_two_processes(first_pairs: int, n_groups: int) -> dict:
-    """``_try_groups`` on a batch of the ``first_pairs`` nearest pairs and the least
+    """``try_groups`` on a batch of the ``first_pairs`` nearest pairs and the least
     alike, ``n_groups`` groups, with 1 and with 2 workers: workers -> (new, ok,
     bad, records, groups)."""
     out = {}
@@ -110,16 +108,14 @@ def _split_in_one_and_two_processes(first_pairs: int, n_groups: int) -> dict:
         s.failed, s.tries, s.missed_by, s.version = {}, {}, {}, 0
         st = s.initial_state()
         order = s.candidates(st, {}, 2)[:first_pairs] + s.candidates(st, {}, st.k - 1)[::-1]
-        groups = s._disjoint_groups(st, order, n_groups)
+        groups = s.disjoint_groups(st, order, n_groups)
         assert len(groups) == n_groups
         n0 = len(s.records)
         try:
-            new, ok, bad = s._try_groups(st, groups, "test")
+            new, ok, bad = s.try_groups(st, groups, "test")
         finally:
-            if s._pool is not None:
-                s._pool.shutdown()
-                s._pool = None
-        assert s._ahead == {}
+            s.close_workers()
+        assert s.pending_run_ahead == 0
         out[workers] = (new, ok, bad, s.records[n0:], groups)
     return out
 
@@ -169,11 +165,22 @@ def test_a_failed_large_batch_reads_its_first_half_run_ahead():
     np.testing.assert_allclose(new1.x, new2.x, atol=1e-9)
 
 
-def test_one_worker_has_no_pool():
+def test_one_worker_has_no_pool(monkeypatch):
+    """With one worker the search forks no worker processes at all."""
+    import concurrent.futures
+
+    made = []
+    real = concurrent.futures.ProcessPoolExecutor
+
+    def counting(*args, **kwargs):
+        made.append(args)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", counting)
     s = _search(1)
     r = s.run()
     assert r.feasible and not any("side by side" in rec.note for rec in r.records)
-    assert s._pool is None
+    assert made == [] and s.pending_run_ahead == 0
 
 
 def test_search_with_time_left_tries_every_pair_of_sets():
@@ -274,9 +281,9 @@ def test_after_a_merge_of_the_heavier_damping_the_next_pass_begins_with_earlier_
     s.deadline = Stop(float("inf"))
     s.failed, s.tries, s.missed_by, s.near_miss, s.heavy_failed = {}, {}, {}, {}, {}
     s.pass_complete, s.pass_complete_k, s.reach = {}, -1, s.tuning.verify_neighbors
-    s.version, s._carried_version, s._heavy_found_last = 3, -1, True
+    s.version, s.carried_version, s.heavy_found_last = 3, -1, True
     cands = s.candidates(st, {}, s.reach)
-    keys = [s._pair_key(st, c) for c in cands[:9]]
+    keys = [s.pair_key(st, c) for c in cands[:9]]
     for key in keys[5:]:
         s.near_miss[key] = 1
     s.near_miss[keys[0]], s.heavy_failed[keys[0]] = 2, 1  # a near miss again since
@@ -284,19 +291,19 @@ def test_after_a_merge_of_the_heavier_damping_the_next_pass_begins_with_earlier_
     s.near_miss[keys[2]] = 0
     s.near_miss[keys[3]], s.failed[keys[3]] = 2, 3  # already tried on this geometry
     s.near_miss[keys[4]] = 3  # a near miss of this geometry: for the pass's end
-    carried = [s._pair_key(st, c) for c in s._carried_near_misses(st, cands)]
+    carried = [s.pair_key(st, c) for c in s.carried_near_misses(st, cands)]
     assert s.tuning.carried_per_pass == 3 and carried == [keys[0], keys[2], keys[5]]
 
     tried = []  # (version, pair key, first damping) of every attempt, in order
     attempt = s.attempt
 
     def spy(state, pairs, note, **kw):
-        tried.append((s.version, s._pair_key(state, pairs[0]), kw.get("mu0"), note))
+        tried.append((s.version, s.pair_key(state, pairs[0]), kw.get("mu0"), note))
         return attempt(state, pairs, note, **kw)
 
     s.attempt = spy
     n0 = len(s.records)
-    s._merge_loop(st, None, first_pass_only=True, verifying=True)
+    s.merge_loop(st, None, first_pass_only=True, verifying=True)
     recs = s.records[n0:]
     assert len(recs) == len(tried)
     first = [t for t in tried if "earlier near misses first" in t[3]]
@@ -325,7 +332,7 @@ def test_a_merge_is_kept_on_the_measured_tolerances_not_the_internal_targets():
     s = _search(1)
     s.deadline = Stop(float("inf"))
     st = s.initial_state()
-    groups = s._disjoint_groups(st, s.candidates(st, {}), 6)
+    groups = s.disjoint_groups(st, s.candidates(st, {}), 6)
     # one merge alone, and all of them at once (12 sets to at most 6: too many)
     results = [s.attempt(st, groups[0], "test"), s.attempt(st, sum(groups, []), "test")]
     good = [(m, res) for new, m, (_, res, _) in results if new is not None]
@@ -388,7 +395,7 @@ def test_an_attempt_whose_vertices_fail_is_not_built_and_its_solids_would_fail()
     s = _search(1)
     s.deadline = Stop(float("inf"))
     st = s.initial_state()
-    groups = s._disjoint_groups(st, s.candidates(st, {}), 6)
+    groups = s.disjoint_groups(st, s.candidates(st, {}), 6)
     new, vm, (prob, res, a) = s.attempt(st, sum(groups, []), "test")  # 12 sets to 6
     rec = s.records[-1]
     assert new is None and isinstance(vm, VertexMetrics) and vm.failing()
@@ -410,7 +417,7 @@ def test_bevels_that_miss_only_facing_are_replaced_by_the_minimax_bevels():
     s = _search(1)
     s.deadline = Stop(float("inf"))
     st = s.initial_state()
-    groups = s._disjoint_groups(st, s.candidates(st, {}), 1)
+    groups = s.disjoint_groups(st, s.candidates(st, {}), 1)
     new, m, (prob, res, a) = s.attempt(st, groups[0], "test")
     assert new is not None and m.feasible
     # every bevel 0.06 rad steeper: each contact's two side faces 0.12 rad apart,
@@ -456,7 +463,7 @@ def test_an_attempt_far_from_every_tolerance_is_given_up_early():
     schedule = dict(s.opt.give_up_schedule)
     assert schedule == {2: 3.5, 3: 4.0, 6: 2.0, 9: 1.6}
     st = s.initial_state()
-    groups = s._disjoint_groups(st, s.candidates(st, {}), 6)
+    groups = s.disjoint_groups(st, s.candidates(st, {}), 6)
     everything = sum(groups, [])
     # a batch is optimized to the end (its split needs the final violations)
     _, _, (_, res_batch, _) = s.attempt(st, everything, "test")
@@ -498,24 +505,24 @@ def test_final_pass_tries_untried_merges_first_then_the_nearest_misses():
     # real attempts record how far they missed: the merge least alike in shape
     # (it fails) and the nearest (it works), alone one after the other
     far = s.candidates(st, {}, st.k - 1)[-1]
-    groups = [s._with_mirror(st, far), s._with_mirror(st, cands[0])]
+    groups = [s.with_mirror(st, far), s.with_mirror(st, cands[0])]
     n0 = len(s.records)
-    assert s._attempt_each(st, groups, "test") is not None
+    assert s.attempt_each(st, groups, "test") is not None
     recs = s.records[n0:]
     assert [r.feasible for r in recs] == [False, True]
-    far_miss = s.missed_by[s._pair_key(st, far)]
+    far_miss = s.missed_by[s.pair_key(st, far)]
     assert far_miss > 1.0  # beyond some reported tolerance
     limits = dict(s.opt.give_up_limits)
     assert np.isclose(far_miss, max(recs[0].optimizer_worst[b] / v for b, v in limits.items()))
-    assert s.missed_by[s._pair_key(st, cands[0])] == 0.0
+    assert s.missed_by[s.pair_key(st, cands[0])] == 0.0
     # the order, from chosen misses
     s.missed_by = {
-        s._pair_key(st, cands[0]): 3.0,
-        s._pair_key(st, cands[1]): 1.2,
-        s._pair_key(st, cands[2]): float("inf"),
+        s.pair_key(st, cands[0]): 3.0,
+        s.pair_key(st, cands[1]): 1.2,
+        s.pair_key(st, cands[2]): float("inf"),
     }
-    order = s._final_pass_order(st, cands)
-    untried = [c for c in cands[3:] if s._pair_key(st, c) not in s.missed_by]
+    order = s.final_pass_order(st, cands)
+    untried = [c for c in cands[3:] if s.pair_key(st, c) not in s.missed_by]
     assert order[: len(untried)] == untried
     assert order[len(untried) :] == [cands[1], cands[0], cands[2]]
 
@@ -569,7 +576,7 @@ def _walked_c2_192(steps: int):
     st = s.initial_state()
     for _ in range(steps):
         for c in s.candidates(st, {}, 2):
-            new, _, _ = s.attempt(st, s._with_mirror(st, c), "walk", give_up=True)
+            new, _, _ = s.attempt(st, s.with_mirror(st, c), "walk", give_up=True)
             if new is not None:
                 st = new
                 break
@@ -593,7 +600,7 @@ def test_the_guarded_least_squares_keeps_merges_the_default_loses():
     cands = s.candidates(st, {}, 2)[:21]
     kept = {}
     for i, c in enumerate(cands):
-        grp = s._with_mirror(st, c)
+        grp = s.with_mirror(st, c)
         for guarded in (False, True):
             new, _, (prob, res, a) = s.attempt(st, grp, "test", give_up=True, guarded=guarded)
             kept[i, guarded] = new is not None
