@@ -374,7 +374,7 @@ def _run_parameters(args, cfg: dict | None = None):
 
 def cmd_run(args) -> int:
     from .core.progress import Progress
-    from .errors import ConvergenceError
+    from .errors import BRepError, ConvergenceError
     from .io.config import dump
     from .io.outdir import check_writable, staged_directory
     from .io.package import summary_line, write_package
@@ -401,11 +401,22 @@ def cmd_run(args) -> int:
     progress = Progress(enabled=False if args.quiet else None)
     result = run_shell(shell, params, ff, progress, start=start)
     effective = effective_config(shell, ff, params, out, brep, start_from)
-    with staged_directory(out, args.force) as tmp:
-        manifest = write_package(
-            tmp, result, progress.text(), brep=brep, progress=progress, effective=effective
-        )
-        (tmp / "design.toml").write_text(dump(effective), encoding="utf-8")
+    try:
+        with staged_directory(out, args.force) as tmp:
+            manifest = write_package(
+                tmp, result, progress.text(), brep=brep, progress=progress, effective=effective
+            )
+            (tmp / "design.toml").write_text(dump(effective), encoding="utf-8")
+    except BRepError as exc:
+        if result.metrics.feasible:
+            raise
+        # No k met the tolerances and the best one's elements cannot be built (a
+        # degenerate face, say): that is the answer, not a failure of the export.
+        raise ConvergenceError(
+            f"no k met every tolerance (failing: {', '.join(result.metrics.failing())}); "
+            f"the best k found ({result.search.k}) has an element OCCT cannot build "
+            f"({exc}), so no package was written; {result.search.established}"
+        ) from exc
     progress.done("package written")
     print(summary_line(manifest))
     print(f"k: {manifest['k_established']}")

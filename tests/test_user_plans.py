@@ -147,10 +147,31 @@ def test_a_non_orientable_mesh_is_still_refused_naming_faces(tmp_path):
 
 
 # ------------------------------------------------------------------ the corpus
+ATTEMPTS = 300  # per row of the corpus: every row that makes a package makes it within
+
+
+def test_a_budget_that_ends_before_any_k_is_feasible_is_a_named_failure_without_a_package(
+    tmp_path,
+):
+    """The 8 x 4 rectangle at level 1 with its corners released: its orbits fail
+    (degenerate faces: bevels shorten a corner element's top edge to 4 % of the
+    longest) and ten attempts do not repair them.  The run exits 3 naming the
+    failing tolerance and the budget, and writes nothing (its elements could not
+    be built); with the corpus's budget the same plan gives a package."""
+    row = next(r for r in MATRIX if r.plan == "rectangle-8x4" and r.level == 1 and r.release)
+    rec = run_plan(row, tmp_path, max_seconds=120.0, max_attempts=10)
+    err = rec["stderr"]
+    assert rec["exit"] == 3 and not rec["package"], err
+    assert "degenerate faces" in err and "attempt budget of 10" in err
+    assert "no package was written" in err
+    assert not any(tmp_path.glob("pkg-*"))
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("row", [r for r in MATRIX if r.level < 3], ids=lambda r: r.label)
 def test_every_user_plan_gives_a_verified_package_or_a_named_refusal(tmp_path, row: PlanRun):
-    rec = run_plan(row, tmp_path, max_seconds=8.0)
+    # an attempt budget, so that the answer does not depend on the machine's speed or load
+    rec = run_plan(row, tmp_path, max_seconds=120.0, max_attempts=ATTEMPTS)
     err = rec["stderr"]
     assert "Traceback" not in err and "internal error" not in err, err
     assert rec["exit"] in (0, 2, 3), err

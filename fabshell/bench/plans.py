@@ -93,8 +93,17 @@ def write_plan(row: PlanRun, folder: Path) -> Path:
     return path
 
 
-def run_plan(row: PlanRun, folder: Path, max_seconds: float = 20.0, rise_m: float = 2.0) -> dict:
-    """Run one row through the CLI and inspect its package; the figures of the table."""
+def run_plan(
+    row: PlanRun,
+    folder: Path,
+    max_seconds: float = 20.0,
+    rise_m: float = 2.0,
+    max_attempts: int = 0,
+) -> dict:
+    """Run one row through the CLI and inspect its package; the figures of the table.
+
+    ``max_attempts`` > 0: an attempt budget as well, so that the row's answer does
+    not depend on the machine's speed (``max_seconds`` is then only a cap)."""
     from ..cli import main
     from ..io.inspection import inspect_package
 
@@ -107,6 +116,8 @@ def run_plan(row: PlanRun, folder: Path, max_seconds: float = 20.0, rise_m: floa
     if row.release:
         argv += ["--release-corners", row.release]
     argv += ["--out", str(out), "--force", "--quiet", "--max-seconds", str(max_seconds)]
+    if max_attempts:
+        argv += ["--max-attempts", str(max_attempts)]
     err, std = io.StringIO(), io.StringIO()
     t = time.perf_counter()
     with contextlib.redirect_stderr(err), contextlib.redirect_stdout(std):
