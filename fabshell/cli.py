@@ -515,7 +515,10 @@ def cmd_init(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .bench.cases import bench_export, bench_formfind, bench_optimizer, bench_run
+    from .bench.export import bench_export
+    from .bench.formfind import bench_formfind
+    from .bench.optimizer import bench_optimizer
+    from .bench.runs import bench_run
 
     if args.what == "run":
         return bench_run(

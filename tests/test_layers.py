@@ -90,7 +90,10 @@ def test_only_cad_imports_opencascade_and_only_nlopt_phase_imports_nlopt():
             top = mod.split(".")[0]
             if top in ("OCP", "build123d") and rel.parts[0] not in ("cad", "bench"):
                 wrong.append(f"{rel}:{line} imports {mod}")
-            if top == "nlopt" and rel.as_posix() not in ("optim/nlopt_phase.py", "bench/cases.py"):
+            if top == "nlopt" and rel.as_posix() not in (
+                "optim/nlopt_phase.py",
+                "bench/optimizer.py",
+            ):
                 wrong.append(f"{rel}:{line} imports {mod}")
     assert not wrong, "\n".join(wrong)
 

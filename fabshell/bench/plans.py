@@ -159,7 +159,7 @@ def outcome(rec: dict) -> str:
 
 def bench_plans(md: str | None = None, quiet: bool = False, max_seconds: float = 20.0) -> int:
     """Run :data:`MATRIX`; write the "user plans" table into ``docs/benchmarks.md``."""
-    from .cases import _publish, machine
+    from .common import machine, publish
 
     folder = Path("bench/out/plans")
     lines = [
@@ -187,4 +187,4 @@ def bench_plans(md: str | None = None, quiet: bool = False, max_seconds: float =
         lines.append(
             f"| {row.label} | " + " | ".join(cells) + f" | {rec['seconds']:.1f} | {outcome(rec)} |"
         )
-    return _publish(lines, md, "docs/benchmarks.md", "plans")
+    return publish(lines, md, "docs/benchmarks.md", "plans")

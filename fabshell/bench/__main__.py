@@ -1,0 +1,22 @@
+"""Child entry of the benchmarks: ``python -m fabshell.bench KIND ARGS`` prints one JSON row."""
+
+import json
+import sys
+
+from .export import export_one
+from .formfind import formfind_one
+from .optimizer import optimizer_one
+from .runs import run_one
+
+if __name__ == "__main__":
+    kind, *rest = sys.argv[1:]
+    if kind == "formfind-one":
+        print(json.dumps(formfind_one(*rest)))
+    elif kind == "optimizer-one":
+        print(json.dumps(optimizer_one(*rest), default=float))
+    elif kind == "export-one":
+        print(json.dumps(export_one(*rest), default=float))
+    elif kind == "run-one":
+        print(json.dumps(run_one(*rest), default=float))
+    else:
+        raise SystemExit(f"unknown benchmark {kind}")
