@@ -62,14 +62,15 @@ def test_bad_design_file_names_key_value_and_what_is_allowed(tmp_path, capsys, b
 
 
 def test_command_line_wins_over_the_design_file(tmp_path):
-    from fabshell.cli import _run_parameters, build_parser
+    from fabshell.cli import build_parser
+    from fabshell.cli.arguments import run_parameters
 
     cfg = tmp_path / "d.toml"
     cfg.write_text(
         "[tolerances]\ntol_congruence_mm = 3.0\ntol_planar_mm = 0.4\n[search]\nseed = 5\n"
     )
     args = build_parser().parse_args(["run", "--config", str(cfg), "--tol-congruence-mm", "2"])
-    p = _run_parameters(args, read_config(cfg))
+    p = run_parameters(args, read_config(cfg))
     assert (p.tol_congruence_mm, p.tol_planar_mm, p.seed) == (2.0, 0.4, 5)
 
 
@@ -135,7 +136,8 @@ def test_every_parameter_is_written_once_and_the_dataclass_and_options_follow():
     unchanged, and a boolean flag sets the opposite of its default."""
     from dataclasses import fields
 
-    from fabshell.cli import _run_parameters, build_parser
+    from fabshell.cli import build_parser
+    from fabshell.cli.arguments import run_parameters
     from fabshell.params import PARAMETERS, RunParameters, Tolerances
 
     defaults = RunParameters()
@@ -162,5 +164,5 @@ def test_every_parameter_is_written_once_and_the_dataclass_and_options_follow():
         if key == "allow_flip":  # needs prism elements
             argv += ["--bevel", "prism"]
         args = build_parser().parse_args(["run", "c2-48", *argv])
-        got = getattr(_run_parameters(args), key)
+        got = getattr(run_parameters(args), key)
         assert (got.value if key == "bevel_mode" else got) == expected, key

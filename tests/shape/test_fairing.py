@@ -49,13 +49,14 @@ def test_fairing_switched_off_keeps_the_shell_and_says_so():
 
 
 def test_no_fairing_option_reaches_the_parameters(tmp_path):
-    from fabshell.cli import _run_parameters, build_parser
+    from fabshell.cli import build_parser
+    from fabshell.cli.arguments import run_parameters
     from fabshell.io.config import read_config, run_values
     from fabshell.params import RunParameters
 
     args = build_parser().parse_args(["run", "c2-48", "--no-fairing"])
-    assert _run_parameters(args).fairing is False
-    assert _run_parameters(build_parser().parse_args(["run", "c2-48"])).fairing is True
+    assert run_parameters(args).fairing is False
+    assert run_parameters(build_parser().parse_args(["run", "c2-48"])).fairing is True
     f = tmp_path / "design.toml"
     f.write_text("[shape]\nfairing = false\n")
     assert RunParameters.from_dict(run_values(read_config(f)), str(f)).fairing is False

@@ -1,0 +1,7 @@
+"""``python -m fabshell.cli``: the same as ``fabshell``."""
+
+import sys
+
+from . import main
+
+sys.exit(main())

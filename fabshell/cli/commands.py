@@ -1,0 +1,232 @@
+"""The commands, each a thin function over the Python API: ``cases``, ``formfind``,
+``run``, ``export``, ``inspect``, ``report``, ``init``, ``bench``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..errors import ConvergenceError, InputError
+from .arguments import (
+    _config,
+    _formfind_options,
+    _pick,
+    _shell_input,
+    effective_config,
+    run_parameters,
+)
+
+
+def cmd_cases(args) -> int:
+    from ..io.cases import case_names, get_case
+
+    print(f"{'case':10s} {'N':>6s}  {'g':>2s}  description")
+    for name in case_names():
+        c = get_case(name)
+        print(f"{name:10s} {c.n_faces:6d}  {c.symmetry_g:2d}  {c.description}")
+    print("(c2-<48*4^L> for any level L, e.g. c2-12288; g: proper symmetries)")
+    return 0
+
+
+def cmd_formfind(args) -> int:
+    from ..core.progress import Progress
+    from ..io.outdir import check_writable, staged_directory
+    from ..io.outputs import write_formfind
+    from ..pipeline import run_formfind
+
+    shell = _shell_input(args)
+    options = _formfind_options(args, shell)
+    out = Path(args.out) if args.out else Path("exports") / f"{shell.name}-formfind"
+    check_writable(out, args.force)
+    progress = Progress(enabled=False if args.quiet else None)
+    stage = run_formfind(shell, options, progress)
+    with staged_directory(out, args.force) as tmp:
+        write_formfind(tmp, stage)
+        (tmp / "fabshell.log").write_text(progress.text(), encoding="utf-8")
+    s = stage.summary()
+    progress.done("done")
+    print(
+        f"{shell.name}: N={s['n_faces']} l_avg={s['mean_edge_length_m']:.3f} m "
+        f"rise={s['rise_m']:.3f} m {s['formfind']['solver']} it={s['formfind']['iterations']} "
+        f"residual={s['formfind']['residual']:.2e} planarity={s['max_planarity_mm']:.2e} mm "
+        f"({s['timings_s']['formfind']:.2f} s + {s['timings_s']['planarize']:.2f} s) -> {out}"
+    )
+    if not (stage.relaxed.converged and stage.planar.converged):
+        raise ConvergenceError(
+            f"written to {out}, but "
+            + (
+                "form finding did not converge"
+                if not stage.relaxed.converged
+                else "planarization did not converge"
+            )
+        )
+    return 0
+
+
+def cmd_run(args) -> int:
+    from ..core.progress import Progress
+    from ..errors import BRepError, ConvergenceError
+    from ..io.config import dump
+    from ..io.outdir import check_writable, staged_directory
+    from ..io.package import summary_line, write_package
+    from ..pipeline import run_shell
+
+    cfg = _config(args)
+    shell = _shell_input(args, cfg)
+    params = run_parameters(args, cfg)
+    ff = _formfind_options(args, shell, cfg)
+    out_cfg = cfg.get("output", {})
+    out = Path(_pick(args.out, cfg, "output", "out", None) or Path("exports") / shell.name)
+    brep = False if args.no_brep else bool(out_cfg.get("brep", True))
+    check_writable(out, args.force)
+    start_from = _pick(args.start_from, cfg, "input", "start_from", None)
+    start = None
+    if start_from:
+        from ..errors import InspectionError
+        from ..io.manifest import load_manifest, warm_start_from_manifest
+
+        try:
+            start = warm_start_from_manifest(load_manifest(start_from), str(start_from))
+        except InspectionError as exc:
+            raise InputError(f"--start-from: {exc}") from exc
+    progress = Progress(enabled=False if args.quiet else None)
+    result = run_shell(shell, params, ff, progress, start=start)
+    effective = effective_config(shell, ff, params, out, brep, start_from)
+    try:
+        with staged_directory(out, args.force) as tmp:
+            manifest = write_package(
+                tmp, result, progress.text(), brep=brep, progress=progress, effective=effective
+            )
+            (tmp / "design.toml").write_text(dump(effective), encoding="utf-8")
+    except BRepError as exc:
+        if result.metrics.feasible:
+            raise
+        # No k met the tolerances and the best one's elements cannot be built (a
+        # degenerate face, say): that is the answer, not a failure of the export.
+        raise ConvergenceError(
+            f"no k met every tolerance (failing: {', '.join(result.metrics.failing())}); "
+            f"the best k found ({result.search.k}) has an element OCCT cannot build "
+            f"({exc}), so no package was written; {result.search.established}"
+        ) from exc
+    progress.done("package written")
+    print(summary_line(manifest))
+    print(f"k: {manifest['k_established']}")
+    print(f"package: {out}")
+    if not manifest["feasible"]:
+        raise ConvergenceError(
+            f"no k met every tolerance; the package holds the best k found ({manifest['k']}); "
+            f"failing: {', '.join(manifest['failing'])}"
+        )
+    return 0
+
+
+def cmd_export(args) -> int:
+    import shutil
+
+    from ..cad.export import write_brep
+    from ..core.progress import Progress
+    from ..io.manifest import load_manifest
+    from ..io.outdir import check_writable, staged_directory
+    from ..io.outputs import write_json
+
+    src = Path(args.manifest)
+    src_dir = src if src.is_dir() else src.parent
+    manifest = load_manifest(src)
+    out = Path(args.out) if args.out else src_dir
+    force = args.force or out.resolve() == src_dir.resolve()
+    if out.resolve() != src_dir.resolve():
+        check_writable(out, args.force)
+    progress = Progress(enabled=False if args.quiet else None)
+    with staged_directory(out, force) as tmp:
+        for sub_name in ("mesh", "report"):
+            if (src_dir / sub_name).is_dir():
+                shutil.copytree(src_dir / sub_name, tmp / sub_name)
+        if (src_dir / "fabshell.log").is_file():
+            shutil.copy2(src_dir / "fabshell.log", tmp / "fabshell.log")
+        manifest["files"] = write_brep(tmp, manifest, progress=progress)
+        write_json(tmp / "manifest.json", manifest)
+    progress.done("exported")
+    print(f"{len(manifest['elements'])} solids, {len(manifest['clusters'])} molds -> {out}")
+    return 0
+
+
+def cmd_inspect(args) -> int:
+    from ..core.progress import Progress
+    from ..errors import InspectionError
+    from ..io.inspection import inspect_package
+
+    progress = Progress(enabled=False if args.quiet else None)
+    ins = inspect_package(args.folder, iges=not args.no_iges, progress=progress)
+    progress.done("inspected")
+    print(ins.table())
+    if not ins.passed:
+        bad = [c.name for c in ins.checks if not c.passed]
+        raise InspectionError(f"{args.folder}: {len(bad)} check(s) failed: {'; '.join(bad)}")
+    return 0
+
+
+def cmd_report(args) -> int:
+    import shutil
+    import tempfile
+
+    from ..errors import ExportError
+    from ..io.report import write_report
+
+    folder = Path(args.folder)
+    if not (folder / "manifest.json").is_file():
+        raise InputError(f"{folder} is not a package (no manifest.json)")
+    # build the new report aside, then swap it in: whole or not at all
+    with tempfile.TemporaryDirectory(dir=folder) as tmp:
+        from ..io.manifest import load_manifest
+
+        man = load_manifest(folder)
+        write_report(Path(tmp), man)
+        old = folder / "report"
+        if old.exists():
+            try:
+                shutil.rmtree(old)
+            except OSError as exc:
+                raise ExportError(f"cannot replace {old}: {exc}") from exc
+        shutil.move(str(Path(tmp) / "report"), str(old))
+    for p in sorted((folder / "report").iterdir()):
+        print(p)
+    return 0
+
+
+def cmd_init(args) -> int:
+    from ..errors import ExportError
+    from ..io.config import template
+
+    path = Path(args.path)
+    if path.exists() and not args.force:
+        raise ExportError(f"{path} already exists; pass --force to replace it")
+    path.write_text(template(), encoding="utf-8")
+    print(f"wrote {path}: edit it, then run `fabshell run --config {path}`")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from ..bench.export import bench_export
+    from ..bench.formfind import bench_formfind
+    from ..bench.optimizer import bench_optimizer
+    from ..bench.runs import bench_run
+
+    if args.what == "run":
+        return bench_run(
+            args.cases,
+            args.variants,
+            args.md,
+            quiet=args.quiet,
+            max_seconds=args.max_seconds,
+            resume=args.resume,
+            json_path=args.json,
+        )
+    if args.what == "export":
+        return bench_export(args.cases, args.md, quiet=args.quiet)
+    if args.what == "optimizer":
+        return bench_optimizer(args.cases, args.md, quiet=args.quiet)
+    if args.what == "plans":
+        from ..bench.plans import bench_plans
+
+        return bench_plans(args.md, quiet=args.quiet, max_seconds=args.max_seconds or 20.0)
+    return bench_formfind(args.cases, args.md, quiet=args.quiet)
