@@ -12,6 +12,9 @@ Conventions (SPEC section 2):
   ``faces[f, j]`` to ``faces[f, (j + 1) % 4]``; faces are counter-clockwise
   seen from outside the shell (from +z for a plan).
 * ``tags``: ``(n,) int8`` of :class:`VertexTag`.
+
+``validate_mesh`` is ~85 lines: one check per way a mesh can be wrong, each with
+its message naming the faces or vertices, in the order a reader expects them.
 """
 
 from __future__ import annotations

@@ -2,6 +2,10 @@
 
 Reading files is I/O (:mod:`fabshell.io.obj`); this module turns what was
 read into a validated :class:`~fabshell.core.mesh.QuadMesh` with tags.
+
+``_shell_from_arrays`` is ~105 lines: the steps from arrays to a shell share
+their intermediate arrays and each names its failure (repairs, plan or
+form-found, orientation, supports, released corners, subdivision).
 """
 
 from __future__ import annotations

@@ -6,6 +6,9 @@ tools can read a package without fabshell) and the extras fabshell needs to
 rebuild every file of the package from the manifest alone (mold vertices,
 the design surface's knots and coefficients, the boundary curves).
 :func:`load_manifest` reads one back and checks it.
+
+``build_manifest`` is ~125 lines: one JSON document, its keys written in the
+order SPEC section 9 lists them.
 """
 
 from __future__ import annotations

@@ -10,6 +10,9 @@ Triangles and n-gons are rejected by face number.
 Vertex tags (support / boundary / interior) have no place in OBJ; fabshell
 writes them in a sidecar ``<name>.tags.json`` next to the OBJ (see
 :func:`write_tags`).
+
+``read_obj`` is ~100 lines: one pass over the file's lines, one branch per
+statement, each failure naming its line.
 """
 
 from __future__ import annotations

@@ -13,6 +13,9 @@ Agg back end, no screen needed):
 * ``set_sizes.png`` -- elements per mold;
 * ``view_3d.png`` -- a 3D view of the elements;
 * ``summary.md`` -- the page to read first.
+
+``summary_markdown`` is ~160 lines: one page whose paragraphs follow the
+manifest's sections in order.
 """
 
 from __future__ import annotations

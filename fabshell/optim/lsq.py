@@ -7,6 +7,9 @@ a successful step and grows (x4) after a rejected one; the result says where
 it ended.  On a problem whose
 residuals can all reach zero it converges quadratically, which is what the
 congruence equations of a merge are when the merge is possible.
+
+``levenberg_marquardt`` is ~85 lines: one loop whose damping, trial step and
+acceptance share their state.
 """
 
 from __future__ import annotations

@@ -6,6 +6,10 @@ tolerance holds, the give-up schedule says stop or the rounds run out; then,
 when asked (``algorithm`` not ``none`` and ``polish`` or still infeasible),
 nlopt on ``F_t`` under the aggregated constraints
 (:mod:`fabshell.optim.nlopt_phase`).
+
+``optimize`` is ~135 lines: the rounds of least squares with their
+reweighting, give-up and least-excess bookkeeping, then the nlopt phase;
+the phases share the point, its measures and the timing.
 """
 
 from __future__ import annotations

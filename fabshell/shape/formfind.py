@@ -22,6 +22,10 @@ Two solvers minimise the same energy:
 
 ``rise_m`` scales ``g`` (secant iteration on ``log g``) until the highest
 vertex is at that height.
+
+Why one module of ~525 lines: the spring energy, its gradient and Hessian,
+the Newton solver, the paper's dynamic relaxation and the rise iteration
+are one model; split, each piece would import all the others.
 """
 
 from __future__ import annotations

@@ -14,6 +14,9 @@ order.  Vertex freedom keeps the supports and the boundary in place:
 * boundary vertices move in z only, so in plan they stay exactly on their
   boundary (the vertical surface through the plan boundary);
 * interior vertices move freely.
+
+``planarize`` is ~100 lines: the Newton projection and the slide back
+towards the relaxed mesh share the constraint Jacobian and its factorisation.
 """
 
 from __future__ import annotations

@@ -15,6 +15,10 @@
   one boundary chain (supported or free).
 * Closest points for thousands of points at once (Gauss-Newton on the
   parameters, vectorised): what the optimizer uses for ``F_a``.
+
+Why one module of ~530 lines: the height field, the boundary curves and
+their vectorised closest points share the power-form patches they are
+evaluated on; :class:`DesignSurface` is their one user.
 """
 
 from __future__ import annotations
