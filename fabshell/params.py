@@ -39,6 +39,7 @@ class Parameter(NamedTuple):
     flag: str | None = None
     choices: tuple[str, ...] | None = None
     metavar: str | None = None
+    allowed: str | None = None  # what is allowed, where low, high and choices cannot say it
 
 
 # Every run parameter (see :class:`Parameter`).

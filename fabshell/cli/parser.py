@@ -195,18 +195,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def parameter_table() -> str:
     """The parameter reference of docs/parameters.md: every design-file key with its
-    command-line option, default, unit, allowed range and meaning (kept in sync by a test)."""
-    from ..io.config import SECTIONS, _section_keys
-    from ..params import PARAMETERS
+    command-line option, default, unit, allowed values and meaning, from the keys'
+    :class:`~fabshell.params.Parameter` records (kept in sync by a test)."""
+    from ..io.config import SECTIONS, allowed_values, section_keys
 
-    run = build_parser()._subparsers._group_actions[0].choices["run"]
-    option = {}
-    for act in run._actions:
-        if act.option_strings:
-            option[act.dest] = act.option_strings[-1]
-        elif act.dest == "case":
-            option["case"] = "CASE (positional)"
-    option.update(rise_m=option.get("rise"), out=option.get("out"), brep="--no-brep (off)")
     lines = []
     for section in SECTIONS:
         lines += [
@@ -215,29 +207,18 @@ def parameter_table() -> str:
             "| key | option | default | unit | allowed | meaning |",
             "|---|---|---|---|---|---|",
         ]
-        for key, (default, help_) in _section_keys(section).items():
-            unit = allowed = ""
-            if key in PARAMETERS:
-                lo, hi, unit = PARAMETERS[key][1:4]
-                if lo is not None:
-                    allowed = f"{lo} to {hi}" if isinstance(hi, int) else f"{lo:g} to {hi:g}"
-            allowed = allowed or {
-                "bevel_mode": "mold, prism, exact",
-                "criteria": "fabshell, paper",
-                "solver": "newton, dr",
-                "level": "0 to 8",
-                "allow_flip": "true, false",
-                "fairing": "true, false",
-                "formfound": "true, false",
-                "brep": "true, false",
-                "rise_m": "> 0",
-                "rest_length_factor": "> 0",
-                "stiffness": "> 0",
-            }.get(key, "")
-            if key == "rise_m":
-                unit = "m"
-            shown = "-" if default is None else f"`{default}`"
-            opt = option.get(key) or "-"
-            lines.append(f"| `{key}` | `{opt}` | {shown} | {unit} | {allowed} | {help_} |")
+        for key, par in section_keys(section).items():
+            if par.flag is None:
+                opt = "-"
+            elif not par.flag.startswith("-"):
+                opt = f"{par.flag} (positional)"
+            elif par.flag.startswith("--no-"):
+                opt = f"{par.flag} (off)"
+            else:
+                opt = par.flag
+            shown = "-" if par.default is None else f"`{par.default}`"
+            lines.append(
+                f"| `{key}` | `{opt}` | {shown} | {par.unit} | {allowed_values(par)} | {par.help} |"
+            )
         lines.append("")
     return "\n".join(lines)

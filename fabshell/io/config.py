@@ -15,50 +15,96 @@ import sys
 from pathlib import Path
 
 from ..errors import InputError
-from ..params import PARAMETERS
+from ..params import PARAMETERS, Parameter
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
 
-# section -> key -> (default, help); run parameters come from params.PARAMETERS
+# The design file's keys besides the run parameters (params.PARAMETERS), each one
+# record: its default, range, unit, meaning and command-line option.
 INPUT_KEYS = {
-    "case": ("c2-48", "built-in case (fabshell cases), or leave out and give mesh"),
-    "mesh": (
+    "case": Parameter(
+        "c2-48",
         None,
+        None,
+        "",
+        "built-in case (fabshell cases), or leave out and give mesh",
+        "CASE",
+    ),
+    "mesh": Parameter(
+        None,
+        None,
+        None,
+        "",
         "a quad mesh from a file (OBJ): a plan at z = 0, or a form-found shell with formfound = true",
+        "--mesh",
     ),
-    "supports": (
+    "supports": Parameter(
         None,
+        None,
+        None,
+        "",
         'support rules for mesh, e.g. ["boundary"], ["sides:ymin,ymax"], ["supports.json"]',
+        "--supports",
     ),
-    "level": (0, "extra subdivision levels"),
-    "release_corners": (
+    "level": Parameter(0, 0, 8, "", "extra subdivision levels", "--level"),
+    "release_corners": Parameter(
         0,
+        None,
+        None,
+        "",
         "with a support rule for mesh: free the supports at corners where planar quads would "
         'lie flat, and those within this many boundary edges of them (0: none; "auto": 2, or 1 '
         "where 2 would free most of the supports)",
+        "--release-corners",
     ),
-    "formfound": (False, "the mesh is already form-found (3D): start at planarization"),
-    "start_from": (
+    "formfound": Parameter(
+        False,
         None,
+        None,
+        "",
+        "the mesh is already form-found (3D): start at planarization",
+        "--formfound",
+    ),
+    "start_from": Parameter(
+        None,
+        None,
+        None,
+        "",
         "a package of the same shell (e.g. at stricter tolerances) the k search starts from",
+        "--start-from",
     ),
 }
 FORMFIND_KEYS = {
-    "rise_m": (
+    "rise_m": Parameter(
         None,
+        None,
+        None,
+        "m",
         "rise of the highest vertex, m (cases have their own; a plan from a file: 0.2 x its "
         "shorter extent in plan)",
+        "--rise",
+        allowed="> 0",
     ),
-    "solver": ("newton", "newton (fast) or dr (the paper's explicit relaxation)"),
-    "rest_length_factor": (1.0, "spring rest length / plan length"),
-    "stiffness": (1.0, "spring stiffness k (uniform)"),
+    "solver": Parameter(
+        "newton",
+        None,
+        None,
+        "",
+        "newton (fast) or dr (the paper's explicit relaxation)",
+        "--solver",
+        choices=("newton", "dr"),
+    ),
+    "rest_length_factor": Parameter(
+        1.0, None, None, "", "spring rest length / plan length", allowed="> 0"
+    ),
+    "stiffness": Parameter(1.0, None, None, "", "spring stiffness k (uniform)", allowed="> 0"),
 }
 OUTPUT_KEYS = {
-    "out": (None, "package folder (default exports/<name>)"),
-    "brep": (True, "write the STEP/IGES files"),
+    "out": Parameter(None, None, None, "", "package folder (default exports/<name>)", "--out"),
+    "brep": Parameter(True, None, None, "", "write the STEP/IGES files", "--no-brep"),
 }
 RUN_SECTIONS = {
     "shape": ["fairing", "tol_form_kept", "allow_below_ground"],
@@ -88,14 +134,15 @@ RUN_SECTIONS = {
 SECTIONS = ["input", "formfind", *RUN_SECTIONS, "output"]
 
 
-def _section_keys(section: str) -> dict:
+def section_keys(section: str) -> dict[str, Parameter]:
+    """The keys of a design-file section, each with its :class:`~fabshell.params.Parameter`."""
     if section == "input":
         return INPUT_KEYS
     if section == "formfind":
         return FORMFIND_KEYS
     if section == "output":
         return OUTPUT_KEYS
-    return {k: (PARAMETERS[k][0], PARAMETERS[k][4]) for k in RUN_SECTIONS[section]}
+    return {k: PARAMETERS[k] for k in RUN_SECTIONS[section]}
 
 
 def read_config(path: str | Path) -> dict:
@@ -114,7 +161,7 @@ def read_config(path: str | Path) -> dict:
             )
         if not isinstance(body, dict):
             raise InputError(f"{path}: {section} must be a section ([{section}]), got {body!r}")
-        allowed = _section_keys(section)
+        allowed = section_keys(section)
         for key in body:
             if key not in allowed:
                 raise InputError(
@@ -214,6 +261,20 @@ def _toml_value(v) -> str:
     return repr(v)
 
 
+def allowed_values(par: Parameter) -> str:
+    """What a parameter allows, in words: its range, its choices, true/false, or its text."""
+    if par.allowed:
+        return par.allowed
+    if par.choices:
+        return ", ".join(par.choices)
+    if isinstance(par.default, bool):
+        return "true, false"
+    if par.low is not None:
+        lo, hi = par.low, par.high
+        return f"{lo} to {hi}" if isinstance(hi, int) else f"{lo:g} to {hi:g}"
+    return ""
+
+
 def template() -> str:
     """A commented design file with every parameter, its unit and its default."""
     lines = [
@@ -225,12 +286,10 @@ def template() -> str:
     ]
     for section in SECTIONS:
         lines.append(f"[{section}]")
-        for key, (default, help_) in _section_keys(section).items():
-            unit = PARAMETERS[key][3] if key in PARAMETERS else ""
-            if key in PARAMETERS and PARAMETERS[key][1] is not None:
-                lo, hi = PARAMETERS[key][1], PARAMETERS[key][2]
-                rng = f"{lo} to {hi}" if isinstance(hi, int) else f"{lo:g} to {hi:g}"
-                help_ = f"{help_}; {rng}" + (f" {unit}" if unit else "")
+        for key, par in section_keys(section).items():
+            default, help_, unit = par.default, par.help, par.unit
+            if key in PARAMETERS and par.low is not None:
+                help_ = f"{help_}; {allowed_values(par)}" + (f" {unit}" if unit else "")
             lines.append(f"# {help_}")
             if default is None:
                 example = {

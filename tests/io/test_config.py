@@ -166,3 +166,23 @@ def test_every_parameter_is_written_once_and_the_dataclass_and_options_follow():
         args = build_parser().parse_args(["run", "c2-48", *argv])
         got = getattr(run_parameters(args), key)
         assert (got.value if key == "bevel_mode" else got) == expected, key
+
+
+def test_every_design_file_key_has_one_record_and_its_option_exists():
+    """The input, form-finding and output keys are Parameter records as the run
+    parameters are: every key of every section has one, and its option is one of
+    ``fabshell run``'s (the parameter table and ``fabshell init`` read the records)."""
+    from fabshell.cli import build_parser
+    from fabshell.io.config import SECTIONS, section_keys, template
+    from fabshell.params import Parameter
+
+    run = build_parser()._subparsers._group_actions[0].choices["run"]
+    options = {s for a in run._actions for s in a.option_strings}
+    positional = {a.dest.upper() for a in run._actions if not a.option_strings}
+    text = template()
+    for section in SECTIONS:
+        for key, par in section_keys(section).items():
+            assert isinstance(par, Parameter), key
+            assert par.help and par.help.split(";")[0] in text, key
+            if par.flag:
+                assert par.flag in options or par.flag in positional, (key, par.flag)
