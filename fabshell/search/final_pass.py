@@ -64,7 +64,7 @@ class FinalPass:
         after 23, 48 and 70 failures in order of shape (6, 40 and 67 of them
         already tried), and one with a merge that had missed by 1.2 times on an
         earlier geometry, after 42 failures: third by this order.  On whole
-        120 s searches no clear effect either way (docs/decisions.md).
+        120 s searches no clear effect either way (docs/experiments.md).
         """
         return sorted(cands, key=lambda c: self.missed_by.get(self.pair_key(st, c), -1.0))
 
