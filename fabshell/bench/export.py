@@ -36,10 +36,10 @@ def export_one(name: str) -> dict:
     """Solids + STEP/IGES export of a package written by ``bench run``, then ``inspect`` of it."""
     import shutil
 
-    from ..cad.export import write_brep
     from ..io.inspection import inspect_package
     from ..io.manifest import load_manifest
     from ..io.outputs import write_json
+    from ..io.package import write_fabrication_files
 
     folder = PACKAGES / name
     if not (folder / "manifest.json").is_file():  # no run benchmark yet: a short run makes one
@@ -51,7 +51,7 @@ def export_one(name: str) -> dict:
     man = load_manifest(folder)
     shutil.rmtree(folder / "molds", ignore_errors=True)
     t = time.perf_counter()
-    files = write_brep(folder, man)
+    files = write_fabrication_files(folder, man)
     export_s = time.perf_counter() - t
     man["files"] = files
     write_json(folder / "manifest.json", man)

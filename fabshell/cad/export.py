@@ -22,7 +22,6 @@ true size:
 
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 
 import numpy as np
@@ -242,49 +241,6 @@ def _plan_outline(manifest: dict) -> np.ndarray | None:
     return mesh.vertices[outer, :2]
 
 
-def write_bom(path: Path, manifest: dict, density_kg_m3: float) -> None:
-    """One row per mold: count, element ids, area and volume of one element, mass, totals."""
-    els = {e["id"]: e for e in manifest["elements"]}
-    with open(path, "w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh)
-        w.writerow(
-            [
-                "mold",
-                "count",
-                "area_m2",
-                "volume_m3",
-                "mass_kg",
-                "total_volume_m3",
-                "total_mass_kg",
-                "element_ids",
-            ]
-        )
-        for c in manifest["clusters"]:
-            V = np.array(c["mold_vertices"])
-            B = V[:4]
-            area = 0.5 * np.linalg.norm(np.cross(B[2] - B[0], B[3] - B[1]))
-            vol = float(volumes(V[None])[0])
-            n = c["count"]
-            w.writerow(
-                [
-                    c["id"],
-                    n,
-                    f"{area:.6f}",
-                    f"{vol:.6f}",
-                    f"{vol * density_kg_m3:.3f}",
-                    f"{vol * n:.6f}",
-                    f"{vol * n * density_kg_m3:.3f}",
-                    " ".join(c["members"]),
-                ]
-            )
-        total_v = sum(
-            float(volumes(np.vstack([e["bottom"], e["top"]])[None])[0]) for e in els.values()
-        )
-        w.writerow(
-            ["total", len(els), "", "", "", f"{total_v:.6f}", f"{total_v * density_kg_m3:.3f}", ""]
-        )
-
-
 def build_solids(manifest: dict, progress=None) -> tuple[list, list]:
     """Solids of every element and mold, in metres: ``(element solids, mold solids)``."""
     from ..core.progress import call
@@ -301,7 +257,7 @@ def build_solids(manifest: dict, progress=None) -> tuple[list, list]:
 
 
 def write_brep(folder: Path, manifest: dict, progress=None) -> dict:
-    """Write the B-rep files and the BOM into ``folder``; returns ``{file: bytes}``."""
+    """Write the B-rep files into ``folder``; returns ``{file: bytes}``."""
     from ..core.progress import call
 
     folder = Path(folder)
@@ -334,9 +290,8 @@ def write_brep(folder: Path, manifest: dict, progress=None) -> dict:
     if sw.Write(str(folder / "surface.step")) != 1:
         raise ExportError(f"cannot write {folder / 'surface.step'}")
     write_iges(folder / "surface.igs", [surf])
-    write_bom(folder / "bom.csv", manifest, manifest["parameters"]["density_kg_m3"])
     files = {}
     for p in sorted(folder.rglob("*")):
-        if p.is_file() and p.suffix in (".step", ".igs", ".csv"):
+        if p.is_file() and p.suffix in (".step", ".igs"):
             files[str(p.relative_to(folder))] = p.stat().st_size
     return files

@@ -123,11 +123,11 @@ def cmd_run(args) -> int:
 def cmd_export(args) -> int:
     import shutil
 
-    from ..cad.export import write_brep
     from ..core.progress import Progress
     from ..io.manifest import load_manifest
     from ..io.outdir import check_writable, staged_directory
     from ..io.outputs import write_json
+    from ..io.package import write_fabrication_files
 
     src = Path(args.manifest)
     src_dir = src if src.is_dir() else src.parent
@@ -143,7 +143,7 @@ def cmd_export(args) -> int:
                 shutil.copytree(src_dir / sub_name, tmp / sub_name)
         if (src_dir / "fabshell.log").is_file():
             shutil.copy2(src_dir / "fabshell.log", tmp / "fabshell.log")
-        manifest["files"] = write_brep(tmp, manifest, progress=progress)
+        manifest["files"] = write_fabrication_files(tmp, manifest, progress=progress)
         write_json(tmp / "manifest.json", manifest)
     progress.done("exported")
     print(f"{len(manifest['elements'])} solids, {len(manifest['clusters'])} molds -> {out}")

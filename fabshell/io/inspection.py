@@ -105,8 +105,31 @@ def _measured(name: str, value: float, metric: dict) -> Check:
     return Check(name, value, metric["value"], tol, ok)
 
 
+def _nearest(points: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, float]:
+    """Index into ``points`` of the point nearest each reference point, and the largest
+    of those distances (how far the file's vertices are from the reference's)."""
+    d = np.linalg.norm(reference[:, None, :] - points[None, :, :], axis=2)
+    idx = np.argmin(d, axis=1)
+    return idx, float(d[np.arange(len(reference)), idx].max())
+
+
+def _worst(errors: dict, unit: float = 1e3, most: int = 5) -> str:
+    """``"E0003 5.0 mm, E0007 0.2 mm"``: the largest errors first."""
+    top = sorted(errors.items(), key=lambda kv: -kv[1])[:most]
+    return ", ".join(f"{k} {v * unit:.3g} mm" for k, v in top)
+
+
+def _failed(ins: Inspection, name: str, exc: Exception) -> None:
+    """A check whose file is missing or unreadable fails its row; the others go on."""
+    ins.checks.append(Check(name, "not measured", None, None, False, str(exc)))
+
+
 def inspect_package(folder: str | Path, iges: bool = True, progress=None) -> Inspection:
-    """Re-measure the package in ``folder`` from its files (see module docstring)."""
+    """Re-measure the package in ``folder`` from its files (see module docstring).
+
+    Each check reads what it needs; a missing or unreadable file fails the rows
+    that need it, and the other rows are still measured.
+    """
     from ..cad.read import read_step_solids
     from ..core.progress import call
 
@@ -116,31 +139,50 @@ def inspect_package(folder: str | Path, iges: bool = True, progress=None) -> Ins
     els = {e["id"]: e for e in man["elements"]}
     t0 = time.perf_counter()
     call(progress, "inspect: reading assembly.step")
-    solids = read_step_solids(folder / "assembly.step")
+    try:
+        solids = read_step_solids(folder / "assembly.step")
+    except InspectionError as exc:
+        _failed(ins, "solids in assembly.step", exc)
+        solids = []
     ins.seconds["read_step"] = time.perf_counter() - t0
     t = time.perf_counter()
     brep_vertices, brep_faces = _check_solids(ins, solids, els)
     ins.seconds["solids"] = time.perf_counter() - t
     t = time.perf_counter()
     call(progress, "inspect: molds")
-    _check_molds(ins, folder, man, els, brep_vertices)
+    mold_volumes = _check_molds(ins, folder, man, els, brep_vertices)
     ins.seconds["molds"] = time.perf_counter() - t
     t = time.perf_counter()
     _check_contacts(ins, man, els, brep_vertices, brep_faces)
     ins.seconds["contacts"] = time.perf_counter() - t
     t = time.perf_counter()
     call(progress, "inspect: surface")
-    dev = _surface_deviation(folder, man)
-    ins.checks.append(
-        _measured("surface deviation, m (surface.step)", dev, man["metrics"]["surface_deviation_m"])
-    )
+    try:
+        dev = _surface_deviation(folder, man)
+        ins.checks.append(
+            _measured(
+                "surface deviation, m (surface.step)", dev, man["metrics"]["surface_deviation_m"]
+            )
+        )
+    except InspectionError as exc:
+        _failed(ins, "surface deviation, m (surface.step)", exc)
     ins.seconds["surface"] = time.perf_counter() - t
     vols = {sr.name: sr.volume_mm3 * MM**3 for sr in solids if sr.name in els}
-    _check_volumes_planarity_form(ins, folder, man, vols)
+    try:
+        _check_volumes_planarity_form(ins, folder, man, vols)
+    except InspectionError as exc:
+        _failed(ins, "volume spread, planarity, form kept (meshes)", exc)
+    try:
+        _check_bom(ins, folder, man, mold_volumes, vols)
+    except InspectionError as exc:
+        _failed(ins, "bom.csv against the solids", exc)
     if iges:
         t = time.perf_counter()
         call(progress, "inspect: reading assembly.igs")
-        _check_iges(ins, folder, len(els), sum(vols.values()))
+        try:
+            _check_iges(ins, folder, len(els), sum(vols.values()))
+        except InspectionError as exc:
+            _failed(ins, "solids in assembly.igs (BRep mode)", exc)
         ins.seconds["read_iges"] = time.perf_counter() - t
     ins.seconds["total"] = time.perf_counter() - t0
     return ins
@@ -148,28 +190,42 @@ def inspect_package(folder: str | Path, iges: bool = True, progress=None) -> Ins
 
 def _check_solids(ins: Inspection, solids: list, els: dict) -> tuple[dict, dict]:
     """One valid named solid per element, with the manifest's volume and vertices:
-    ``(B-rep vertices (8, 3) m per element, B-rep faces per element)``."""
+    ``(B-rep vertices (8, 3) m per element, B-rep faces per element)``.
+
+    An element whose solid's vertices are not the manifest's (beyond 1e-6 m) is
+    named with its error; its vertices (each the nearest to the manifest's) still
+    go to the congruence check, so the error shows there too.
+    """
     from ..elements.metrics import volumes
 
+    if not solids:
+        return {}, {}
     names = [sr.name for sr in solids]
     missing = sorted(set(els) - set(names))
+    unknown = sorted(set(names) - set(els))
+    note = "one named solid per element"
+    if missing or unknown:
+        note = "; ".join(
+            [f"missing {missing[:5]}"] * bool(missing)
+            + [f"not in the manifest {unknown[:5]}"] * bool(unknown)
+        )
     ins.checks.append(
         Check(
             "solids in assembly.step",
             len(solids),
             len(els),
             None,
-            len(solids) == len(els) and not missing,
-            f"missing {missing[:5]}" if missing else "one named solid per element",
+            len(solids) == len(els) and not missing and not unknown,
+            note,
         )
     )
     invalid, vol_bad, vol_err = [], [], 0.0
+    mismatch: dict[str, float] = {}
     brep_vertices: dict[str, np.ndarray] = {}
     brep_faces = {}
     for sr in solids:
         name = sr.name
         if name not in els:
-            invalid.append(name)
             continue
         if not sr.valid:
             invalid.append(name)
@@ -182,13 +238,14 @@ def _check_solids(ins: Inspection, solids: list, els: dict) -> tuple[dict, dict]
         if err > 1e-6 or vol <= 0:
             vol_bad.append(name)
         P = sr.vertices_mm * MM
-        idx = _match(P, V, 1e-6)
-        if idx is None:
+        idx, dist = _nearest(P, V)
+        brep_vertices[name] = P[idx]  # in the manifest's vertex order
+        if dist > 1e-6 or len(P) != 8 or len(set(idx.tolist())) != 8:
+            mismatch[name] = dist
+            continue
+        if sr.faces is None:
             invalid.append(name)
             continue
-        brep_vertices[name] = P[idx]  # in the manifest's vertex order
-        if sr.faces is None:
-            raise InspectionError("a solid has a face that is not planar")
         brep_faces[name] = [(n, o * MM, fv * MM) for n, o, fv in sr.faces]
     ins.checks.append(
         Check(
@@ -198,6 +255,17 @@ def _check_solids(ins: Inspection, solids: list, els: dict) -> tuple[dict, dict]
             None,
             not invalid,
             ", ".join(sorted(set(invalid))[:5]),
+        )
+    )
+    worst = max(mismatch.values(), default=0.0)
+    ins.checks.append(
+        Check(
+            "solids: largest vertex distance to the manifest, mm",
+            worst * 1e3,
+            0.0,
+            1e-3,
+            not mismatch,
+            _worst(mismatch),
         )
     )
     ins.checks.append(
@@ -213,26 +281,42 @@ def _check_solids(ins: Inspection, solids: list, els: dict) -> tuple[dict, dict]
     return brep_vertices, brep_faces
 
 
-def _check_molds(ins: Inspection, folder: Path, man: dict, els: dict, brep_vertices: dict):
-    """Every mold file one valid solid; every element congruent to its mold (B-rep vertices)."""
+def _check_molds(
+    ins: Inspection, folder: Path, man: dict, els: dict, brep_vertices: dict
+) -> dict[str, float]:
+    """Every mold file one valid solid with the manifest's mold vertices; every element
+    congruent to its mold (B-rep vertices): ``{mold id: B-rep volume m^3}``."""
     from ..cad.read import read_step_solids
 
     worst = 0.0
-    mold_ok = True
+    problems: list[str] = []
+    mismatch: dict[str, float] = {}
+    unmeasured: list[str] = []
+    mold_volumes: dict[str, float] = {}
     for c in man["clusters"]:
-        ms = read_step_solids(folder / c["mold_file"], faces=False)
-        if len(ms) != 1 or not ms[0].valid:
-            mold_ok = False
+        try:
+            ms = read_step_solids(folder / c["mold_file"], faces=False)
+        except InspectionError:
+            problems.append(f"{c['id']}: {c['mold_file']} missing or unreadable")
+            unmeasured += c["members"]
             continue
+        if len(ms) != 1 or not ms[0].valid:
+            problems.append(
+                f"{c['id']}: {len(ms)} solids" if len(ms) != 1 else f"{c['id']}: invalid"
+            )
+            if len(ms) != 1:
+                unmeasured += c["members"]
+                continue
+        mold_volumes[c["id"]] = ms[0].volume_mm3 * MM**3
         M = np.array(c["mold_vertices"])
         Pm = ms[0].vertices_mm * MM
-        im = _match(Pm, M, 1e-6)
-        if im is None:
-            mold_ok = False
-            continue
+        im, dist = _nearest(Pm, M)
+        if dist > 1e-6 or len(Pm) != 8:
+            mismatch[c["id"]] = dist
         M = Pm[im]
         for eid in c["members"]:
             if eid not in brep_vertices:
+                unmeasured.append(eid)
                 continue
             V = brep_vertices[eid]
             order = els[eid]["mold_vertex_of"]
@@ -240,13 +324,96 @@ def _check_molds(ins: Inspection, folder: Path, man: dict, els: dict, brep_verti
             target = np.vstack([tp, b]) if els[eid].get("flipped") else np.vstack([b, tp])
             worst = max(worst, _kabsch_error(M, target))
     ins.checks.append(
-        Check("mold files: one valid solid each", "yes" if mold_ok else "no", None, None, mold_ok)
+        Check(
+            "mold files: one valid solid each",
+            "yes" if not problems else "no",
+            None,
+            None,
+            not problems,
+            "; ".join(problems[:4]),
+        )
     )
     ins.checks.append(
-        _measured(
-            "congruence to the mold, mm (B-rep vertices)",
-            worst * 1e3,
-            man["metrics"]["congruence_error_mm"],
+        Check(
+            "mold files: largest vertex distance to the manifest, mm",
+            max(mismatch.values(), default=0.0) * 1e3,
+            0.0,
+            1e-3,
+            not mismatch,
+            _worst(mismatch),
+        )
+    )
+    row = _measured(
+        "congruence to the mold, mm (B-rep vertices)",
+        worst * 1e3,
+        man["metrics"]["congruence_error_mm"],
+    )
+    if unmeasured:  # an element that could not be measured is not congruent by default
+        row.passed = False
+        row.note = f"{len(unmeasured)} elements not measured: {', '.join(sorted(unmeasured)[:5])}"
+    ins.checks.append(row)
+    return mold_volumes
+
+
+def _check_bom(
+    ins: Inspection, folder: Path, man: dict, mold_volumes: dict, element_volumes: dict
+) -> None:
+    """``bom.csv`` against the re-read solids: every mold's row (count, element ids,
+    volume and mass of one element, totals) and the total row."""
+    from .bom import read_bom
+
+    rows = read_bom(folder / "bom.csv")
+    density = float(man["parameters"]["density_kg_m3"])
+    problems: list[str] = []
+
+    def close(written: str, value: float, decimals: int) -> bool:
+        return abs(float(written) - value) <= 0.5 * 10.0**-decimals + 1e-6 * abs(value)
+
+    for c in man["clusters"]:
+        r = rows.pop(c["id"], None)
+        if r is None:
+            problems.append(f"{c['id']}: no row")
+            continue
+        n = len(c["members"])
+        read = sum(1 for m in c["members"] if m in element_volumes)
+        if int(r["count"]) != n or (element_volumes and read != n):
+            problems.append(f"{c['id']}: count {r['count']}, {n} members, {read} solids read")
+        if set(r["element_ids"].split()) != set(c["members"]):
+            problems.append(f"{c['id']}: element_ids are not its members")
+        vol = mold_volumes.get(c["id"])
+        if vol is None:
+            problems.append(f"{c['id']}: no mold solid to compare with")
+            continue
+        for column, value, decimals in (
+            ("volume_m3", vol, 6),
+            ("mass_kg", vol * density, 3),
+            ("total_volume_m3", vol * n, 6),
+            ("total_mass_kg", vol * n * density, 3),
+        ):
+            if not close(r[column], value, decimals):
+                problems.append(f"{c['id']}: {column} {r[column]}, measured {value:.{decimals}f}")
+    total = rows.pop("total", None)
+    if total is None:
+        problems.append("no total row")
+    else:
+        v = sum(element_volumes.values())
+        if int(total["count"]) != len(man["elements"]):
+            problems.append(f"total: count {total['count']}, {len(man['elements'])} elements")
+        if element_volumes and not close(total["total_volume_m3"], v, 6):
+            problems.append(f"total: total_volume_m3 {total['total_volume_m3']}, measured {v:.6f}")
+        if element_volumes and not close(total["total_mass_kg"], v * density, 3):
+            problems.append(
+                f"total: total_mass_kg {total['total_mass_kg']}, measured {v * density:.3f}"
+            )
+    problems += [f"{m}: not a mold of the manifest" for m in rows]
+    ins.checks.append(
+        Check(
+            "bom.csv against the solids (counts, volumes, masses)",
+            len(problems),
+            0,
+            None,
+            not problems,
+            "; ".join(problems[:4]) or f"{len(man['clusters'])} molds and the total agree",
         )
     )
 
@@ -255,11 +422,13 @@ def _check_contacts(ins: Inspection, man: dict, els: dict, brep_vertices: dict, 
     """Facing deviation and joint gaps from the side faces read back."""
     worst_f = 0.0
     tau = man["thickness_m"]
+    unmeasured = set()  # contacts whose solids were missing or not the manifest's
     for eid, e in els.items():
-        if eid not in brep_faces:
-            continue
         for j, nb in enumerate(e["neighbors"]):
-            if nb is None or nb not in brep_faces or eid > nb:
+            if nb is None or eid > nb:
+                continue
+            if eid not in brep_faces or nb not in brep_faces:
+                unmeasured.add(f"{eid}/{nb}")
                 continue
             k = els[nb]["neighbors"].index(eid)
             na = _side_normal(brep_faces[eid], brep_vertices[eid], j)
@@ -267,9 +436,13 @@ def _check_contacts(ins: Inspection, man: dict, els: dict, brep_vertices: dict, 
             ang = float(np.arctan2(np.linalg.norm(np.cross(na, -nbn)), -na @ nbn))
             worst_f = max(worst_f, ang / 2)
     tol = man["metrics"]
-    ins.checks.append(
-        _measured("facing deviation, rad (B-rep side faces)", worst_f, tol["facing_deviation_rad"])
+    row = _measured(
+        "facing deviation, rad (B-rep side faces)", worst_f, tol["facing_deviation_rad"]
     )
+    if unmeasured:
+        row.passed = False
+        row.note = f"{len(unmeasured)} contacts not measured: {', '.join(sorted(unmeasured)[:4])}"
+    ins.checks.append(row)
     gap = tau * np.tan(2 * worst_f) * 1e3
     gm = tol["joint_gap_mm"]
     ins.checks.append(

@@ -58,9 +58,7 @@ def write_package(
         manifest["effective_config"] = effective
     write_meshes(folder, r)
     if brep:
-        from ..cad.export import write_brep
-
-        manifest["files"] = write_brep(folder, manifest, progress=progress)
+        manifest["files"] = write_fabrication_files(folder, manifest, progress)
     write_json(folder / "manifest.json", manifest)
     if report:
         from .report import write_report
@@ -83,3 +81,15 @@ def summary_line(manifest: dict) -> str:
         f"surface {m['surface_deviation_m']['value']:.4f} m, planarity {m['planarity_mm']['value']:.3f} mm, "
         f"volume spread {m['volume_spread']['value']:.4f}; {ok}"
     )
+
+
+def write_fabrication_files(folder: Path, manifest: dict, progress=None) -> dict:
+    """The B-rep files (:func:`fabshell.cad.export.write_brep`) and ``bom.csv`` of a
+    package into ``folder``; returns ``{file: bytes}``."""
+    from ..cad.export import write_brep
+    from .bom import write_bom
+
+    files = write_brep(folder, manifest, progress=progress)
+    write_bom(folder / "bom.csv", manifest, manifest["parameters"]["density_kg_m3"])
+    files["bom.csv"] = (Path(folder) / "bom.csv").stat().st_size
+    return dict(sorted(files.items()))

@@ -1,0 +1,78 @@
+"""The bill of materials, ``bom.csv``: one row per mold and a total row.
+
+Columns: ``mold, count, area_m2, volume_m3, mass_kg, total_volume_m3,
+total_mass_kg, element_ids`` (area: the mold's bottom face; volume and mass
+of one element; totals over the mold's elements; mass at the run's
+``density_kg_m3``).  :func:`read_bom` reads one back for ``fabshell inspect``.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from ..elements.metrics import volumes
+from ..errors import InspectionError
+
+COLUMNS = (
+    "mold",
+    "count",
+    "area_m2",
+    "volume_m3",
+    "mass_kg",
+    "total_volume_m3",
+    "total_mass_kg",
+    "element_ids",
+)
+
+
+def write_bom(path: Path, manifest: dict, density_kg_m3: float) -> None:
+    """One row per mold: count, element ids, area and volume of one element, mass, totals."""
+    els = {e["id"]: e for e in manifest["elements"]}
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(list(COLUMNS))
+        for c in manifest["clusters"]:
+            V = np.array(c["mold_vertices"])
+            B = V[:4]
+            area = 0.5 * np.linalg.norm(np.cross(B[2] - B[0], B[3] - B[1]))
+            vol = float(volumes(V[None])[0])
+            n = c["count"]
+            w.writerow(
+                [
+                    c["id"],
+                    n,
+                    f"{area:.6f}",
+                    f"{vol:.6f}",
+                    f"{vol * density_kg_m3:.3f}",
+                    f"{vol * n:.6f}",
+                    f"{vol * n * density_kg_m3:.3f}",
+                    " ".join(c["members"]),
+                ]
+            )
+        total_v = sum(
+            float(volumes(np.vstack([e["bottom"], e["top"]])[None])[0]) for e in els.values()
+        )
+        w.writerow(
+            ["total", len(els), "", "", "", f"{total_v:.6f}", f"{total_v * density_kg_m3:.3f}", ""]
+        )
+
+
+def read_bom(path: str | Path) -> dict[str, dict[str, str]]:
+    """``{mold id (or "total"): {column: text}}`` from a ``bom.csv``."""
+    path = Path(path)
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            rows = list(csv.DictReader(fh))
+    except OSError as exc:
+        raise InspectionError(f"cannot read {path}: {exc.strerror or exc}") from exc
+    if not rows or set(COLUMNS) - set(rows[0]):
+        raise InspectionError(f"{path}: not a bill of materials (columns {', '.join(COLUMNS)})")
+    out = {}
+    for r in rows:
+        if r["mold"] in out:
+            raise InspectionError(f"{path}: mold {r['mold']} has two rows")
+        out[r["mold"]] = r
+    return out
