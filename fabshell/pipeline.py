@@ -15,7 +15,8 @@ import numpy as np
 from .core.geometry import diagonal_distance
 from .core.mesh import QuadMesh
 from .core.progress import call
-from .elements.metrics import MIN_EDGE_RATIO, vertex_gap_ratios
+from .elements.joints import contact_joints
+from .elements.metrics import MIN_EDGE_RATIO, contacts, vertex_gap_ratios
 from .errors import FormError, InputError, format_ids
 from .io.inputs import ShellInput
 from .shape.fairing import FairingResult, fair
@@ -24,6 +25,7 @@ from .shape.formfind import FormFindOptions, FormFindResult, form_find, form_fin
 from .shape.planarize import PlanarizeResult, planarize
 
 if TYPE_CHECKING:  # types only: these modules load when a run needs them
+    from .elements.joints import Joints
     from .elements.metrics import Metrics
     from .elements.molds import MoldSet
     from .params import RunParameters
@@ -147,6 +149,7 @@ class RunResult:
     fairing: FairingResult | None = None
     form_kept: FormKept | None = None
     form_kept_final: FormKept | None = None
+    joints: Joints | None = None  # per contact of ``metrics.contacts(optimized)``
 
 
 def run_shell(
@@ -201,6 +204,9 @@ def run_shell(
         planar, x, result.assignment, bevels, params, search, design, occ
     )
     timings["measure"] = time.perf_counter() - t
+    t = time.perf_counter()
+    joints = contact_joints(ms.elements.vertices, contacts(optimized))
+    timings["joints"] = time.perf_counter() - t
     kept = form_kept(relaxed, optimized, params.tol_form_kept, below_ok)
     return RunResult(
         shell=shell,
@@ -219,6 +225,7 @@ def run_shell(
         fairing=fairing,
         form_kept=kept_planar,
         form_kept_final=kept,
+        joints=joints,
     )
 
 

@@ -217,3 +217,20 @@ def surface_deviation_mm(path: str | Path, points_mm: np.ndarray, on_curve: np.n
             best = min(best, dd)
         worst = max(worst, best)
     return float(worst)
+
+
+def overlap_volumes_mm3(path: str | Path, pairs: list[tuple[str, str]]) -> np.ndarray:
+    """``(len(pairs),)``: the volume (mm^3) common to each pair of named solids of the
+    STEP file ``path`` (OCCT's boolean common, ``BRepAlgoAPI_Common``): 0 for
+    elements that do not interpenetrate."""
+    from OCP.BRepAlgoAPI import BRepAlgoAPI_Common
+
+    quiet_occt()
+    shapes = dict(_step_shapes(Path(path)))
+    out = np.zeros(len(pairs))
+    for i, (a, b) in enumerate(pairs):
+        op = BRepAlgoAPI_Common(shapes[a], shapes[b])
+        if not op.IsDone():
+            raise InspectionError(f"{Path(path).name}: OCCT cannot intersect {a} and {b}")
+        out[i] = solid_volume(op.Shape())
+    return out

@@ -156,7 +156,9 @@ def cmd_inspect(args) -> int:
     from ..io.inspection import inspect_package
 
     progress = Progress(enabled=False if args.quiet else None)
-    ins = inspect_package(args.folder, iges=not args.no_iges, progress=progress)
+    ins = inspect_package(
+        args.folder, iges=not args.no_iges, progress=progress, overlaps=not args.no_overlaps
+    )
     progress.done("inspected")
     print(ins.table())
     if not ins.passed:

@@ -160,6 +160,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("folder", metavar="DIR", help="package folder")
     p.add_argument("--no-iges", action="store_true", help="skip reading assembly.igs back")
+    p.add_argument(
+        "--no-overlaps",
+        action="store_true",
+        help="skip the volume common to each pair of neighbours (OCCT booleans, ~20 ms a pair)",
+    )
     _common(p)
 
     p = sub.add_parser("report", help="(re)write report/ of a package from its manifest")

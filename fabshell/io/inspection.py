@@ -124,11 +124,15 @@ def _failed(ins: Inspection, name: str, exc: Exception) -> None:
     ins.checks.append(Check(name, "not measured", None, None, False, str(exc)))
 
 
-def inspect_package(folder: str | Path, iges: bool = True, progress=None) -> Inspection:
+def inspect_package(
+    folder: str | Path, iges: bool = True, progress=None, overlaps: bool = True
+) -> Inspection:
     """Re-measure the package in ``folder`` from its files (see module docstring).
 
     Each check reads what it needs; a missing or unreadable file fails the rows
-    that need it, and the other rows are still measured.
+    that need it, and the other rows are still measured.  ``overlaps``: measure
+    the volume common to every pair of neighbours with OCCT's boolean (about
+    20 ms a pair).
     """
     from ..cad.read import read_step_solids
     from ..core.progress import call
@@ -155,6 +159,11 @@ def inspect_package(folder: str | Path, iges: bool = True, progress=None) -> Ins
     t = time.perf_counter()
     _check_contacts(ins, man, els, brep_vertices, brep_faces)
     ins.seconds["contacts"] = time.perf_counter() - t
+    if man.get("joints"):
+        t = time.perf_counter()
+        call(progress, "inspect: joints")
+        _check_joints(ins, folder, man, brep_vertices, brep_faces, overlaps and bool(solids))
+        ins.seconds["joints"] = time.perf_counter() - t
     t = time.perf_counter()
     call(progress, "inspect: surface")
     try:
@@ -447,6 +456,91 @@ def _check_contacts(ins: Inspection, man: dict, els: dict, brep_vertices: dict, 
     gm = tol["joint_gap_mm"]
     ins.checks.append(
         Check("joint gap, mm", gap, gm["value"], None, _agree(gap, gm["value"], 1e-3))
+    )
+
+
+def _check_joints(
+    ins: Inspection, folder: Path, man: dict, brep_vertices: dict, brep_faces: dict, overlaps: bool
+) -> None:
+    """The joints re-measured on the solids read back (their B-rep vertices) against
+    the manifest's, contact by contact; with ``overlaps``, the volume OCCT finds
+    common to each pair of neighbours."""
+    from ..elements.joints import contact_joints
+
+    J0 = man["joints"]
+    per = J0["per_contact"]
+    names = sorted(brep_faces)
+    index = {n: i for i, n in enumerate(names)}
+    measured = [c for c in per if c["a"] in index and c["b"] in index]
+    if names:
+        V = np.stack([brep_vertices[n] for n in names])
+        pairs = np.array(
+            [(index[c["a"]], c["side_a"], index[c["b"]], c["side_b"]) for c in measured]
+        ).reshape(-1, 4)
+        J = contact_joints(V, pairs)
+    disagree = []
+    for i, c in enumerate(measured):
+        for key, value in (("gap_min_mm", J.gap_min_m[i]), ("gap_max_mm", J.gap_max_m[i])):
+            rec = c[key]
+            if (rec is None) != bool(np.isnan(value)) or (
+                rec is not None and abs(value * 1e3 - rec) > 1e-3
+            ):
+                disagree.append(f"{c['a']}/{c['b']} {key}")
+        if abs(J.bearing_min[i] - c["bearing"]) > 1e-6:
+            disagree.append(f"{c['a']}/{c['b']} bearing")
+    missing = len(per) - len(measured)
+    has = ~np.isnan(J.gap_min_m) if measured else np.zeros(0, bool)
+    for name, value, key in (
+        (
+            "joints: smallest gap, mm (B-rep vertices)",
+            J.gap_min_m[has].min() * 1e3 if has.any() else None,
+            "gap_min_mm",
+        ),
+        (
+            "joints: widest gap, mm (B-rep vertices)",
+            J.gap_max_m[has].max() * 1e3 if has.any() else None,
+            "gap_max_mm",
+        ),
+        (
+            "joints: smallest bearing fraction (B-rep vertices)",
+            float(J.bearing_min.min()) if measured else None,
+            "bearing_min",
+        ),
+    ):
+        ok = value is not None and J0[key] is not None and _agree(float(value), J0[key], 1e-3)
+        note = ""
+        if missing:
+            ok, note = False, f"{missing} contacts not measured"
+        elif disagree:
+            ok, note = (
+                False,
+                f"{len(disagree)} disagree with the manifest: {', '.join(disagree[:3])}",
+            )
+        ins.checks.append(
+            Check(name, "not measured" if value is None else float(value), J0[key], None, ok, note)
+        )
+    if not overlaps:
+        return
+    from ..cad.read import overlap_volumes_mm3
+
+    pairs_named = [(c["a"], c["b"]) for c in per]
+    try:
+        vol = overlap_volumes_mm3(folder / "assembly.step", pairs_named) * 1e-3  # cm^3
+    except (InspectionError, KeyError) as exc:
+        _failed(ins, "joints: volume common to neighbours, cm3 (OCCT common)", exc)
+        return
+    over = int(np.sum(vol > 1e-3))  # more than 1 mm^3
+    worst = int(np.argmax(vol)) if len(vol) else None
+    ins.checks.append(
+        Check(
+            "joints: volume common to neighbours, cm3 (OCCT common)",
+            float(vol.max()) if len(vol) else 0.0,
+            None,
+            None,
+            True,  # reported: the joint width that prevents it is not in the package yet
+            f"{over} of {len(vol)} contacts overlap more than 1 mm3, {vol.sum():.4g} cm3 in all"
+            + (f"; largest {per[worst]['a']}/{per[worst]['b']}" if over else ""),
+        )
     )
 
 

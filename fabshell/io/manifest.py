@@ -46,6 +46,56 @@ def cluster_order(labels: np.ndarray, k: int) -> np.ndarray:
     return new
 
 
+def side_kinds(mesh) -> list[list[str]]:
+    """Per face and side: ``"contact"`` (a neighbour), ``"supported"`` (both ends
+    are supports) or ``"free"`` (a free edge)."""
+    from ..core.mesh import VertexTag
+
+    sup = mesh.tags[mesh.faces] == VertexTag.SUPPORT  # (f, 4)
+    ends = sup & np.roll(sup, -1, axis=1)  # side j runs from vertex j to j + 1
+    kind = np.where(ends, "supported", "free")
+    kind = np.where(mesh.face_neighbors >= 0, "contact", kind)
+    return kind.tolist()
+
+
+def joints_section(r, eids: list[str]) -> dict | None:
+    """The joints measured on the final solids: a summary and one entry per contact
+    (millimetres; the bearing the smaller of the two faces' fractions)."""
+    J = r.joints
+    if J is None:
+        return None
+    from ..elements.metrics import contacts
+
+    pairs = contacts(r.optimized)
+    has = ~np.isnan(J.gap_min_m)
+    per = [
+        {
+            "a": eids[fa],
+            "side_a": int(ja),
+            "b": eids[fb],
+            "side_b": int(jb),
+            "gap_min_mm": None if np.isnan(g0) else float(g0 * 1e3),
+            "gap_max_mm": None if np.isnan(g1) else float(g1 * 1e3),
+            "bearing": float(bm),
+        }
+        for (fa, ja, fb, jb), g0, g1, bm in zip(
+            pairs, J.gap_min_m, J.gap_max_m, J.bearing_min, strict=True
+        )
+    ]
+    return {
+        "measured_on": "the element solids' side faces (reported; no tolerance yet)",
+        "contacts": len(per),
+        "gap_min_mm": float(np.min(J.gap_min_m[has]) * 1e3) if has.any() else None,
+        "gap_median_mm": float(np.median(0.5 * (J.gap_min_m + J.gap_max_m)[has]) * 1e3)
+        if has.any()
+        else None,
+        "gap_max_mm": float(np.max(J.gap_max_m[has]) * 1e3) if has.any() else None,
+        "interpenetrating": int(np.sum(J.gap_min_m[has] < 0)),
+        "bearing_min": float(J.bearing_min.min()) if len(per) else None,
+        "per_contact": per,
+    }
+
+
 def build_manifest(r) -> dict:
     """The manifest dict of a run result (see module docstring)."""
     mesh = r.optimized
@@ -59,6 +109,7 @@ def build_manifest(r) -> dict:
     inv = np.argsort(renum)  # new -> old
     E = ms.elements
     nb = mesh.face_neighbors
+    sides = side_kinds(mesh)
     elements = []
     for f in range(mesh.n_faces):
         elements.append(
@@ -73,6 +124,7 @@ def build_manifest(r) -> dict:
                 "flipped": bool(a.flipped[f]),
                 "bevels_rad": E.bevels[f].tolist(),
                 "neighbors": [eids[g] if g >= 0 else None for g in nb[f]],
+                "sides": sides[f],
                 "congruence_error_mm": float(r.metrics.per_element_congruence_mm[f]),
             }
         )
@@ -137,6 +189,7 @@ def build_manifest(r) -> dict:
         "feasible": bool(r.metrics.feasible and form_ok),
         "failing": r.metrics.failing() + ([] if form_ok else ["form_kept"]),
         "metrics": metrics,
+        "joints": joints_section(r, eids),
         "mean_edge_length_m": r.stage.relaxed.mesh.mean_edge_length()
         if r.stage and r.stage.relaxed
         else mesh.mean_edge_length(),

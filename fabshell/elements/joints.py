@@ -1,0 +1,128 @@
+"""Joints between neighbouring elements, measured on their side faces.
+
+For a contact (element a's side face A against element b's side face B), in
+the plane of A:
+
+* the **bearing region**: B projected onto A's plane, clipped by A (two
+  planar convex quads, so a convex polygon of at most 8 vertices);
+* the **gap** at a point p of that region: the distance from p along A's
+  outward normal ``n_A`` to B's plane, ``t = (c_B - p) . n_B / (n_A . n_B)``;
+  positive where the faces stand apart, negative where the solids overlap.
+  It is linear over the region, so its smallest and largest values are at
+  the region's vertices;
+* the **bearing fractions**: the region's area over A's and over B's area.
+
+The faces are given as vertex arrays, so the same code measures the NumPy
+solids of a run and the faces OpenCascade reads back from a package
+(:mod:`fabshell.io.inspection`).  One contact at a time: this is a final
+measure (thousands of contacts, milliseconds each), not a term of the
+optimizer.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.geometry import cross
+
+
+@dataclass(frozen=True)
+class Joints:
+    """Per contact ``(c,)``: ``gap_min_m``, ``gap_max_m`` (NaN where the faces do not
+    face each other), ``bearing_a``, ``bearing_b`` (fractions of each face's area
+    in the bearing region), ``bearing_area_m2``."""
+
+    gap_min_m: np.ndarray
+    gap_max_m: np.ndarray
+    bearing_a: np.ndarray
+    bearing_b: np.ndarray
+    bearing_area_m2: np.ndarray
+
+    @property
+    def bearing_min(self) -> np.ndarray:
+        """``(c,)`` the smaller of the two faces' bearing fractions."""
+        return np.minimum(self.bearing_a, self.bearing_b)
+
+
+def side_faces(V: np.ndarray) -> np.ndarray:
+    """``(N, 4, 4, 3)``: side j of each element ``V (N, 8, 3)`` (bottom 0-3, top 4-7),
+    the quad bottom j, bottom j+1, top j+1, top j."""
+    j = np.arange(4)
+    k = (j + 1) % 4
+    return np.stack([V[:, j], V[:, k], V[:, 4 + k], V[:, 4 + j]], axis=2)
+
+
+def _normal(P: np.ndarray) -> np.ndarray:
+    """Unit normal of a planar polygon ``(p, 3)`` (Newell's method), by its winding."""
+    n = cross(P, np.roll(P, -1, axis=0)).sum(axis=0)
+    return n / np.linalg.norm(n)
+
+
+def _area2(Q: np.ndarray) -> float:
+    """Signed area of a 2D polygon ``(p, 2)`` (counter-clockwise positive)."""
+    x, y = Q[:, 0], Q[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+
+
+def _clip(subject: np.ndarray, clip: np.ndarray) -> np.ndarray:
+    """Sutherland-Hodgman: the 2D polygon ``subject`` inside the convex counter-clockwise
+    polygon ``clip``; ``(p, 2)``, possibly empty."""
+    out = subject
+    for i in range(len(clip)):
+        if not len(out):
+            break
+        a, b = clip[i], clip[(i + 1) % len(clip)]
+        edge = b - a
+        side = edge[0] * (out[:, 1] - a[1]) - edge[1] * (out[:, 0] - a[0])  # > 0: inside
+        pts = []
+        for j in range(len(out)):
+            p, q = out[j], out[(j + 1) % len(out)]
+            sp, sq = side[j], side[(j + 1) % len(out)]
+            if sp >= 0:
+                pts.append(p)
+            if (sp >= 0) != (sq >= 0):
+                pts.append(p + (q - p) * (sp / (sp - sq)))
+        out = np.array(pts).reshape(-1, 2)
+    return out
+
+
+def face_joint(A: np.ndarray, B: np.ndarray) -> tuple[float, float, float, float, float]:
+    """The joint between the planar faces ``A`` and ``B`` ``(4, 3)``, each wound so that
+    its normal points out of its own solid: ``(gap_min_m, gap_max_m, bearing
+    area m^2, fraction of A, fraction of B)``; the gaps are NaN without bearing."""
+    n_a, n_b = _normal(A), _normal(B)
+    u = A[1] - A[0]
+    u = u / np.linalg.norm(u)
+    w = cross(n_a, u)
+    o = A.mean(axis=0)
+    A2 = np.column_stack([(A - o) @ u, (A - o) @ w])
+    B2 = np.column_stack([(B - o) @ u, (B - o) @ w])
+    if _area2(A2) < 0:
+        A2 = A2[::-1]
+    if _area2(B2) < 0:
+        B2 = B2[::-1]
+    region = _clip(B2, A2)
+    area = abs(_area2(region)) if len(region) >= 3 else 0.0
+    area_a, area_b = abs(_area2(A2)), abs(_area2(B2))
+    # B's true area (its projection onto A's plane is foreshortened by n_a . n_b)
+    area_b_true = area_b / max(abs(float(n_a @ n_b)), 1e-12)
+    if area <= 1e-12 * max(area_a, 1e-300):
+        return np.nan, np.nan, 0.0, 0.0, 0.0
+    P = o + region[:, :1] * u + region[:, 1:] * w
+    denom = float(n_a @ n_b)
+    t = ((B.mean(axis=0) - P) @ n_b) / denom
+    area_on_b = area / max(abs(denom), 1e-12)
+    return float(t.min()), float(t.max()), area, area / area_a, area_on_b / area_b_true
+
+
+def contact_joints(V: np.ndarray, pairs: np.ndarray) -> Joints:
+    """The joints of the contacts ``pairs (c, 4)`` ``(element a, side a, element b,
+    side b)`` between the elements ``V (N, 8, 3)`` (bottom counter-clockwise about
+    the outward normal, so every side face's winding points out of its solid)."""
+    S = side_faces(np.asarray(V, float))
+    out = np.array(
+        [face_joint(S[fa, ja], S[fb, jb]) for fa, ja, fb, jb in np.asarray(pairs)]
+    ).reshape(-1, 5)
+    return Joints(out[:, 0], out[:, 1], out[:, 3], out[:, 4], out[:, 2])
