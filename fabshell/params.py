@@ -75,6 +75,16 @@ PARAMETERS: dict[str, Parameter] = {
     "thickness_m": Parameter(
         0.10, 1e-3, 2.0, "m", "element thickness tau", "--thickness", metavar="M"
     ),
+    "joint_mm": Parameter(
+        5.0,
+        0.0,
+        100.0,
+        "mm",
+        "nominal joint between neighbouring side faces: each mold edge is set back by half of "
+        "it, and more where the side faces are not parallel, so that no joint is negative "
+        "(0: a dry joint, the elements touching where they are closest)",
+        "--joint-mm",
+    ),
     "bevel_mode": Parameter(
         "mold",
         None,
@@ -123,6 +133,30 @@ PARAMETERS: dict[str, Parameter] = {
         "",
         "the paper's similarity error (V_max - V_mean) / V_mean",
         "--tol-volume-spread",
+    ),
+    "tol_overlap_um": Parameter(
+        1.0,
+        0.0,
+        1e4,
+        "um",
+        "interpenetration of neighbouring elements: the most any joint may be negative",
+        "--tol-overlap-um",
+    ),
+    "tol_joint_open_mm": Parameter(
+        10.0,
+        0.0,
+        1000.0,
+        "mm",
+        "the widest any joint may open beyond joint_mm",
+        "--tol-joint-open-mm",
+    ),
+    "tol_bearing": Parameter(
+        0.5,
+        0.0,
+        1.0,
+        "",
+        "the smallest fraction of a side face that must face its neighbour",
+        "--tol-bearing",
     ),
     "criteria": Parameter(
         "fabshell",
@@ -232,12 +266,16 @@ class RunParameters:
     tol_form_kept: float = PARAMETERS["tol_form_kept"].default
     allow_below_ground: bool = PARAMETERS["allow_below_ground"].default
     thickness_m: float = PARAMETERS["thickness_m"].default
+    joint_mm: float = PARAMETERS["joint_mm"].default
     bevel_mode: BevelMode = BevelMode(PARAMETERS["bevel_mode"].default)
     tol_congruence_mm: float = PARAMETERS["tol_congruence_mm"].default
     tol_planar_mm: float = PARAMETERS["tol_planar_mm"].default
     tol_surface_m: float = PARAMETERS["tol_surface_m"].default
     tol_facing_rad: float = PARAMETERS["tol_facing_rad"].default
     tol_volume_spread: float = PARAMETERS["tol_volume_spread"].default
+    tol_overlap_um: float = PARAMETERS["tol_overlap_um"].default
+    tol_joint_open_mm: float = PARAMETERS["tol_joint_open_mm"].default
+    tol_bearing: float = PARAMETERS["tol_bearing"].default
     criteria: str = PARAMETERS["criteria"].default
     seed: int = PARAMETERS["seed"].default
     allow_flip: bool = PARAMETERS["allow_flip"].default

@@ -15,8 +15,7 @@ import numpy as np
 from .core.geometry import diagonal_distance
 from .core.mesh import QuadMesh
 from .core.progress import call
-from .elements.joints import contact_joints
-from .elements.metrics import MIN_EDGE_RATIO, contacts, vertex_gap_ratios
+from .elements.metrics import MIN_EDGE_RATIO, vertex_gap_ratios
 from .errors import FormError, InputError, format_ids
 from .io.inputs import ShellInput
 from .shape.fairing import FairingResult, fair
@@ -150,6 +149,7 @@ class RunResult:
     form_kept: FormKept | None = None
     form_kept_final: FormKept | None = None
     joints: Joints | None = None  # per contact of ``metrics.contacts(optimized)``
+    slot_setbacks_m: np.ndarray | None = None  # (k, 4) each mold edge's setback (joints)
 
 
 def run_shell(
@@ -200,13 +200,10 @@ def run_shell(
     x, bevels, polish = _polish(search, result, params, progress)
     timings["polish"] = time.perf_counter() - t
     t = time.perf_counter()
-    optimized, ms, metrics = _final_measure(
-        planar, x, result.assignment, bevels, params, search, design, occ
+    optimized, ms, metrics, joints, setbacks = _final_measure(
+        planar, x, result.assignment, bevels, params, search, design, occ, progress
     )
     timings["measure"] = time.perf_counter() - t
-    t = time.perf_counter()
-    joints = contact_joints(ms.elements.vertices, contacts(optimized))
-    timings["joints"] = time.perf_counter() - t
     kept = form_kept(relaxed, optimized, params.tol_form_kept, below_ok)
     return RunResult(
         shell=shell,
@@ -226,6 +223,7 @@ def run_shell(
         form_kept=kept_planar,
         form_kept_final=kept,
         joints=joints,
+        slot_setbacks_m=setbacks,
     )
 
 
@@ -347,15 +345,24 @@ def _polish(search, result, params, progress) -> tuple[np.ndarray, np.ndarray, d
     return x, bevels, polish
 
 
-def _final_measure(planar: QuadMesh, x, a, bevels, params, search, design, occ):
-    """The final figures: solids from NumPy, distances on the OCCT surface and curves:
-    ``(optimized mesh, MoldSet, Metrics)``."""
+def _final_measure(planar: QuadMesh, x, a, bevels, params, search, design, occ, progress=None):
+    """The final figures: solids from NumPy with their side faces set back for the
+    joints (:func:`~fabshell.elements.joints.set_back`), distances on the OCCT
+    surface and curves: ``(optimized mesh, MoldSet, Metrics, Joints, slot
+    setbacks (k, 4) m)``."""
+    from .elements.joints import set_back
     from .elements.metrics import measure
-    from .elements.molds import build_molds
     from .params import BevelMode
 
     optimized = planar.with_vertices(x)
-    ms = build_molds(optimized, x, a, bevels, params.thickness_m, search.mode)
+    setbacks, ms, joints = set_back(
+        optimized, x, a, bevels, params.thickness_m, search.mode, params.joint_mm * 1e-3
+    )
+    call(
+        progress,
+        f"joints: {params.joint_mm:g} mm nominal, mold edges set back "
+        f"{setbacks.min() * 1e3:.2f}-{setbacks.max() * 1e3:.2f} mm",
+    )
     d = occ.vertex_distances(x)
     e = optimized.edges
     cen = x[optimized.faces].mean(axis=1)
@@ -375,4 +382,4 @@ def _final_measure(planar: QuadMesh, x, a, bevels, params, search, design, occ):
         params.thickness_m,
         outline_only=search.mode is BevelMode.EXACT,
     )
-    return optimized, ms, metrics
+    return optimized, ms, metrics, joints, setbacks

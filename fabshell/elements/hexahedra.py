@@ -57,18 +57,30 @@ def side_normals(bottom: np.ndarray, normal: np.ndarray, bevels: np.ndarray) -> 
     return -np.cos(bevels)[..., None] * m - np.sin(bevels)[..., None] * normal[:, None, :]
 
 
-def build_elements(face_points: np.ndarray, thickness_m: float, bevels: np.ndarray) -> Elements:
-    """Elements from face vertices ``(N, 4, 3)`` and bevels ``(N, 4)`` (side j = edge j -> j+1)."""
+def build_elements(
+    face_points: np.ndarray,
+    thickness_m: float,
+    bevels: np.ndarray,
+    setbacks_m: np.ndarray | None = None,
+) -> Elements:
+    """Elements from face vertices ``(N, 4, 3)`` and bevels ``(N, 4)`` (side j = edge j -> j+1).
+
+    ``setbacks_m (N, 4)``: each side plane moved inwards by that much along its
+    normal (half the joint it makes with its neighbour); the bottom and top
+    corners are then the intersections of the offset side planes with the
+    bottom and top planes.  Without setbacks the bottom is the face itself.
+    """
     centroid, normal = best_fit_planes(face_points)
     bottom = project_to_planes(face_points, centroid, normal)
     s = side_normals(bottom, normal, bevels)
     s_prev = np.roll(s, 1, axis=1)  # side j-1 passes through b_j too
     A = np.stack([np.broadcast_to(normal[:, None, :], s.shape), s_prev, s], axis=2)  # (N, 4, 3, 3)
+    d = np.zeros(s.shape[:2]) if setbacks_m is None else np.asarray(setbacks_m, float)
     rhs = np.stack(
         [
             np.einsum("nj,nkj->nk", normal, bottom) + thickness_m,
-            np.einsum("nkj,nkj->nk", s_prev, bottom),
-            np.einsum("nkj,nkj->nk", s, bottom),
+            np.einsum("nkj,nkj->nk", s_prev, bottom) - np.roll(d, 1, axis=1),
+            np.einsum("nkj,nkj->nk", s, bottom) - d,
         ],
         axis=2,
     )
@@ -84,6 +96,9 @@ def build_elements(face_points: np.ndarray, thickness_m: float, bevels: np.ndarr
             bad,
         )
     top = np.linalg.solve(A, rhs[..., None])[..., 0]
+    if setbacks_m is not None:  # the bottom corners move in with the side planes
+        rhs[..., 0] -= thickness_m
+        bottom = np.linalg.solve(A, rhs[..., None])[..., 0]
     return Elements(bottom, top, normal, np.asarray(bevels, float), float(thickness_m))
 
 

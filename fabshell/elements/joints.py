@@ -126,3 +126,48 @@ def contact_joints(V: np.ndarray, pairs: np.ndarray) -> Joints:
         [face_joint(S[fa, ja], S[fb, jb]) for fa, ja, fb, jb in np.asarray(pairs)]
     ).reshape(-1, 5)
     return Joints(out[:, 0], out[:, 1], out[:, 3], out[:, 4], out[:, 2])
+
+
+def set_back(
+    mesh,
+    x: np.ndarray,
+    assignment,
+    slot_bevels: np.ndarray,
+    thickness_m: float,
+    bevel_mode,
+    joint_m: float,
+    tol_m: float = 1e-6,
+    max_rounds: int = 8,
+):
+    """Set the molds' side faces back so that no joint is negative.
+
+    Every mold edge slot starts ``joint_m / 2`` in from its design edge; where a
+    contact's smallest gap is still below zero (the two side faces are not
+    parallel, or their outlines differ from the mold's), each of its two slots
+    is set back by half the deficit more, and the solids are built again, until
+    every gap is at least ``-tol_m``.  A slot's setback is shared by every member
+    of its mold, so the members stay congruent to it.  Returns ``(slot setbacks
+    (k, 4) m, the MoldSet built with them, their Joints)``.
+    """
+    from .metrics import contacts
+    from .molds import build_molds
+
+    a = assignment
+    pairs = contacts(mesh)
+    slot = a.side_slot()
+    sa = a.labels[pairs[:, 0]] * 4 + slot[pairs[:, 0], pairs[:, 1]]
+    sb = a.labels[pairs[:, 2]] * 4 + slot[pairs[:, 2], pairs[:, 3]]
+    setbacks = np.full(4 * a.k, 0.5 * float(joint_m))
+    for round_ in range(max_rounds):
+        ms = build_molds(mesh, x, a, slot_bevels, thickness_m, bevel_mode, setbacks.reshape(a.k, 4))
+        J = contact_joints(ms.elements.vertices, pairs)
+        deficit = np.where(np.isnan(J.gap_min_m), 0.0, np.maximum(0.0, -J.gap_min_m))
+        if not len(deficit) or deficit.max() <= tol_m or round_ == max_rounds - 1:
+            break  # (after the last round the setbacks are those ms was built with)
+        more = np.zeros_like(setbacks)
+        # half the deficit on each side, and a margin of tol_m so that round-off
+        # does not leave it just below zero
+        np.maximum.at(more, sa, 0.5 * deficit + tol_m)
+        np.maximum.at(more, sb, 0.5 * deficit + tol_m)
+        setbacks += np.where(more > tol_m, more, 0.0)
+    return setbacks.reshape(a.k, 4), ms, J

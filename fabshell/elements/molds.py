@@ -80,8 +80,14 @@ def build_molds(
     slot_bevels: np.ndarray,
     thickness_m: float,
     bevel_mode: BevelMode,
+    slot_setbacks_m: np.ndarray | None = None,
 ) -> MoldSet:
-    """Elements of the mesh with vertices ``x``, molds of the clusters, and placements."""
+    """Elements of the mesh with vertices ``x``, molds of the clusters, and placements.
+
+    ``slot_setbacks_m (k, 4)``: how far each mold edge slot's side face is set back
+    (the joints, :mod:`fabshell.elements.joints`); the mold and every member get
+    the same, so the members stay congruent to their mold.
+    """
     bevel_mode = BevelMode(bevel_mode)
     P = x[mesh.faces]
     fb = face_bevels(mesh, a, slot_bevels, bevel_mode, x)
@@ -94,7 +100,10 @@ def build_molds(
     cen, nrm = best_fit_planes(mean)
     mean = project_to_planes(mean, cen, nrm)
     mold_bevels = slot_bevels if bevel_mode is BevelMode.MOLD else np.zeros((k, 4))
-    solid = build_elements(mean, thickness_m, mold_bevels)
+    solid = build_elements(mean, thickness_m, mold_bevels, slot_setbacks_m)
+    if slot_setbacks_m is not None:  # the mean above is of the faces, before the setbacks
+        face_setbacks = np.asarray(slot_setbacks_m)[a.labels[:, None], a.side_slot()]
+        elements = build_elements(P, thickness_m, fb, face_setbacks)
     R, t = mold_frames(solid.bottom)
     molds = np.einsum("kij,kpj->kpi", R, solid.vertices) + t[:, None, :]
     target = a.to_mold_order(elements.vertices)

@@ -108,7 +108,7 @@ OUTPUT_KEYS = {
 }
 RUN_SECTIONS = {
     "shape": ["fairing", "tol_form_kept", "allow_below_ground"],
-    "elements": ["thickness_m", "bevel_mode"],
+    "elements": ["thickness_m", "joint_mm", "bevel_mode"],
     "tolerances": [
         "criteria",
         "tol_congruence_mm",
@@ -116,6 +116,9 @@ RUN_SECTIONS = {
         "tol_surface_m",
         "tol_facing_rad",
         "tol_volume_spread",
+        "tol_overlap_um",
+        "tol_joint_open_mm",
+        "tol_bearing",
     ],
     "search": [
         "seed",

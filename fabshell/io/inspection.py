@@ -162,6 +162,8 @@ def inspect_package(
     if man.get("joints"):
         t = time.perf_counter()
         call(progress, "inspect: joints")
+        from .inspection_joints import _check_joints
+
         _check_joints(ins, folder, man, brep_vertices, brep_faces, overlaps and bool(solids))
         ins.seconds["joints"] = time.perf_counter() - t
     t = time.perf_counter()
@@ -182,6 +184,8 @@ def inspect_package(
     except InspectionError as exc:
         _failed(ins, "volume spread, planarity, form kept (meshes)", exc)
     try:
+        from .inspection_bom import _check_bom
+
         _check_bom(ins, folder, man, mold_volumes, vols)
     except InspectionError as exc:
         _failed(ins, "bom.csv against the solids", exc)
@@ -364,69 +368,6 @@ def _check_molds(
     return mold_volumes
 
 
-def _check_bom(
-    ins: Inspection, folder: Path, man: dict, mold_volumes: dict, element_volumes: dict
-) -> None:
-    """``bom.csv`` against the re-read solids: every mold's row (count, element ids,
-    volume and mass of one element, totals) and the total row."""
-    from .bom import read_bom
-
-    rows = read_bom(folder / "bom.csv")
-    density = float(man["parameters"]["density_kg_m3"])
-    problems: list[str] = []
-
-    def close(written: str, value: float, decimals: int) -> bool:
-        return abs(float(written) - value) <= 0.5 * 10.0**-decimals + 1e-6 * abs(value)
-
-    for c in man["clusters"]:
-        r = rows.pop(c["id"], None)
-        if r is None:
-            problems.append(f"{c['id']}: no row")
-            continue
-        n = len(c["members"])
-        read = sum(1 for m in c["members"] if m in element_volumes)
-        if int(r["count"]) != n or (element_volumes and read != n):
-            problems.append(f"{c['id']}: count {r['count']}, {n} members, {read} solids read")
-        if set(r["element_ids"].split()) != set(c["members"]):
-            problems.append(f"{c['id']}: element_ids are not its members")
-        vol = mold_volumes.get(c["id"])
-        if vol is None:
-            problems.append(f"{c['id']}: no mold solid to compare with")
-            continue
-        for column, value, decimals in (
-            ("volume_m3", vol, 6),
-            ("mass_kg", vol * density, 3),
-            ("total_volume_m3", vol * n, 6),
-            ("total_mass_kg", vol * n * density, 3),
-        ):
-            if not close(r[column], value, decimals):
-                problems.append(f"{c['id']}: {column} {r[column]}, measured {value:.{decimals}f}")
-    total = rows.pop("total", None)
-    if total is None:
-        problems.append("no total row")
-    else:
-        v = sum(element_volumes.values())
-        if int(total["count"]) != len(man["elements"]):
-            problems.append(f"total: count {total['count']}, {len(man['elements'])} elements")
-        if element_volumes and not close(total["total_volume_m3"], v, 6):
-            problems.append(f"total: total_volume_m3 {total['total_volume_m3']}, measured {v:.6f}")
-        if element_volumes and not close(total["total_mass_kg"], v * density, 3):
-            problems.append(
-                f"total: total_mass_kg {total['total_mass_kg']}, measured {v * density:.3f}"
-            )
-    problems += [f"{m}: not a mold of the manifest" for m in rows]
-    ins.checks.append(
-        Check(
-            "bom.csv against the solids (counts, volumes, masses)",
-            len(problems),
-            0,
-            None,
-            not problems,
-            "; ".join(problems[:4]) or f"{len(man['clusters'])} molds and the total agree",
-        )
-    )
-
-
 def _check_contacts(ins: Inspection, man: dict, els: dict, brep_vertices: dict, brep_faces: dict):
     """Facing deviation and joint gaps from the side faces read back."""
     worst_f = 0.0
@@ -456,91 +397,6 @@ def _check_contacts(ins: Inspection, man: dict, els: dict, brep_vertices: dict, 
     gm = tol["joint_gap_mm"]
     ins.checks.append(
         Check("joint gap, mm", gap, gm["value"], None, _agree(gap, gm["value"], 1e-3))
-    )
-
-
-def _check_joints(
-    ins: Inspection, folder: Path, man: dict, brep_vertices: dict, brep_faces: dict, overlaps: bool
-) -> None:
-    """The joints re-measured on the solids read back (their B-rep vertices) against
-    the manifest's, contact by contact; with ``overlaps``, the volume OCCT finds
-    common to each pair of neighbours."""
-    from ..elements.joints import contact_joints
-
-    J0 = man["joints"]
-    per = J0["per_contact"]
-    names = sorted(brep_faces)
-    index = {n: i for i, n in enumerate(names)}
-    measured = [c for c in per if c["a"] in index and c["b"] in index]
-    if names:
-        V = np.stack([brep_vertices[n] for n in names])
-        pairs = np.array(
-            [(index[c["a"]], c["side_a"], index[c["b"]], c["side_b"]) for c in measured]
-        ).reshape(-1, 4)
-        J = contact_joints(V, pairs)
-    disagree = []
-    for i, c in enumerate(measured):
-        for key, value in (("gap_min_mm", J.gap_min_m[i]), ("gap_max_mm", J.gap_max_m[i])):
-            rec = c[key]
-            if (rec is None) != bool(np.isnan(value)) or (
-                rec is not None and abs(value * 1e3 - rec) > 1e-3
-            ):
-                disagree.append(f"{c['a']}/{c['b']} {key}")
-        if abs(J.bearing_min[i] - c["bearing"]) > 1e-6:
-            disagree.append(f"{c['a']}/{c['b']} bearing")
-    missing = len(per) - len(measured)
-    has = ~np.isnan(J.gap_min_m) if measured else np.zeros(0, bool)
-    for name, value, key in (
-        (
-            "joints: smallest gap, mm (B-rep vertices)",
-            J.gap_min_m[has].min() * 1e3 if has.any() else None,
-            "gap_min_mm",
-        ),
-        (
-            "joints: widest gap, mm (B-rep vertices)",
-            J.gap_max_m[has].max() * 1e3 if has.any() else None,
-            "gap_max_mm",
-        ),
-        (
-            "joints: smallest bearing fraction (B-rep vertices)",
-            float(J.bearing_min.min()) if measured else None,
-            "bearing_min",
-        ),
-    ):
-        ok = value is not None and J0[key] is not None and _agree(float(value), J0[key], 1e-3)
-        note = ""
-        if missing:
-            ok, note = False, f"{missing} contacts not measured"
-        elif disagree:
-            ok, note = (
-                False,
-                f"{len(disagree)} disagree with the manifest: {', '.join(disagree[:3])}",
-            )
-        ins.checks.append(
-            Check(name, "not measured" if value is None else float(value), J0[key], None, ok, note)
-        )
-    if not overlaps:
-        return
-    from ..cad.read import overlap_volumes_mm3
-
-    pairs_named = [(c["a"], c["b"]) for c in per]
-    try:
-        vol = overlap_volumes_mm3(folder / "assembly.step", pairs_named) * 1e-3  # cm^3
-    except (InspectionError, KeyError) as exc:
-        _failed(ins, "joints: volume common to neighbours, cm3 (OCCT common)", exc)
-        return
-    over = int(np.sum(vol > 1e-3))  # more than 1 mm^3
-    worst = int(np.argmax(vol)) if len(vol) else None
-    ins.checks.append(
-        Check(
-            "joints: volume common to neighbours, cm3 (OCCT common)",
-            float(vol.max()) if len(vol) else 0.0,
-            None,
-            None,
-            True,  # reported: the joint width that prevents it is not in the package yet
-            f"{over} of {len(vol)} contacts overlap more than 1 mm3, {vol.sum():.4g} cm3 in all"
-            + (f"; largest {per[worst]['a']}/{per[worst]['b']}" if over else ""),
-        )
     )
 
 

@@ -82,16 +82,41 @@ def joints_section(r, eids: list[str]) -> dict | None:
             pairs, J.gap_min_m, J.gap_max_m, J.bearing_min, strict=True
         )
     ]
+    prm = r.params
+    gap_min = float(np.min(J.gap_min_m[has]) * 1e3) if has.any() else None
+    gap_max = float(np.max(J.gap_max_m[has]) * 1e3) if has.any() else None
+    bearing = float(J.bearing_min.min()) if len(per) else None
+    failing = []
+    if gap_min is not None and gap_min < -prm.tol_overlap_um * 1e-3:
+        failing.append("joints_overlap")
+    if gap_max is not None and gap_max > prm.joint_mm + prm.tol_joint_open_mm:
+        failing.append("joints_open")
+    if bearing is not None and bearing < prm.tol_bearing:
+        failing.append("joints_bearing")
     return {
-        "measured_on": "the element solids' side faces (reported; no tolerance yet)",
+        "measured_on": "the element solids' side faces, after the setbacks",
+        "joint_mm": prm.joint_mm,
+        "tolerances": {
+            "overlap_um": prm.tol_overlap_um,
+            "widest_mm": prm.joint_mm + prm.tol_joint_open_mm,
+            "bearing_min": prm.tol_bearing,
+        },
+        "pass": not failing,
+        "failing": failing,
+        "setbacks_mm": {
+            "min": float(r.slot_setbacks_m.min() * 1e3),
+            "max": float(r.slot_setbacks_m.max() * 1e3),
+        }
+        if r.slot_setbacks_m is not None
+        else None,
         "contacts": len(per),
-        "gap_min_mm": float(np.min(J.gap_min_m[has]) * 1e3) if has.any() else None,
+        "gap_min_mm": gap_min,
         "gap_median_mm": float(np.median(0.5 * (J.gap_min_m + J.gap_max_m)[has]) * 1e3)
         if has.any()
         else None,
-        "gap_max_mm": float(np.max(J.gap_max_m[has]) * 1e3) if has.any() else None,
-        "interpenetrating": int(np.sum(J.gap_min_m[has] < 0)),
-        "bearing_min": float(J.bearing_min.min()) if len(per) else None,
+        "gap_max_mm": gap_max,
+        "interpenetrating": int(np.sum(J.gap_min_m[has] < -prm.tol_overlap_um * 1e-6)),
+        "bearing_min": bearing,
         "per_contact": per,
     }
 
@@ -144,6 +169,9 @@ def build_manifest(r) -> dict:
                 "count": len(members[c]),
                 "bevels_rad": ms.bevels[old].tolist(),
                 "mold_vertices": ms.molds[old].tolist(),
+                "setbacks_mm": (r.slot_setbacks_m[old] * 1e3).tolist()
+                if r.slot_setbacks_m is not None
+                else None,
                 "volume_spread": float(vol_spread[old]),
             }
         )
@@ -165,6 +193,8 @@ def build_manifest(r) -> dict:
                 "mean_move_m": fin.mean_move_m,
             },
         }
+    joints = joints_section(r, eids)
+    joints_ok = joints is None or joints["pass"]
     search = [rec.to_dict() for rec in r.search.records]
     sizes = sorted((len(m) for m in members), reverse=True)
     params = r.params.to_dict()
@@ -186,10 +216,12 @@ def build_manifest(r) -> dict:
         "k_established": r.search.established,
         "k_final_pass": r.search.extra.get("final_pass"),
         "k_search_paths": r.search.extra.get("paths"),
-        "feasible": bool(r.metrics.feasible and form_ok),
-        "failing": r.metrics.failing() + ([] if form_ok else ["form_kept"]),
+        "feasible": bool(r.metrics.feasible and form_ok and joints_ok),
+        "failing": r.metrics.failing()
+        + ([] if form_ok else ["form_kept"])
+        + (joints["failing"] if joints else []),
         "metrics": metrics,
-        "joints": joints_section(r, eids),
+        "joints": joints,
         "mean_edge_length_m": r.stage.relaxed.mesh.mean_edge_length()
         if r.stage and r.stage.relaxed
         else mesh.mean_edge_length(),

@@ -215,6 +215,17 @@ m = Part.read(mold)
 print("MOLD_SOLIDS", len(m.Solids), m.Solids[0].isValid())
 zs = sorted(f.CenterOfMass.z for f in m.Solids[0].Faces if abs(f.normalAt(0, 0).z) > 0.999)
 print("THICKNESS_MM", zs[-1] - zs[0])
+# FreeCAD's own boolean common of every pair of solids whose boxes meet
+for i, a in enumerate(s.Solids):
+    c = a.CenterOfMass
+    print("CENTRE", i, c.x, c.y, c.z)
+for i, a in enumerate(s.Solids):
+    for j in range(i + 1, len(s.Solids)):
+        b = s.Solids[j]
+        box = a.BoundBox
+        box.enlarge(20.0)  # mm: neighbours stand a joint apart
+        if box.intersect(b.BoundBox):
+            print("COMMON", i, j, a.common(b).Volume)
 """
 
 
@@ -252,6 +263,23 @@ def test_freecad_reads_the_package(c2_48_package, tmp_path):
     assert lines["VALID"].strip() == "True"
     assert lines["MOLD_SOLIDS"].split() == ["1", "True"]
     assert float(lines["THICKNESS_MM"]) == pytest.approx(100.0, abs=1e-6)
+    # with the joints set back no two neighbours (across an edge) interpenetrate, by
+    # FreeCAD's booleans too; each FreeCAD solid is the element whose centre is nearest
+    centres = np.array(
+        [[float(v) for v in ln.split()[2:]] for ln in text.splitlines() if ln.startswith("CENTRE ")]
+    )
+    mine = np.array([np.vstack([e["bottom"], e["top"]]).mean(axis=0) * 1e3 for e in m["elements"]])
+    which = np.linalg.norm(centres[:, None] - mine[None], axis=2).argmin(axis=1)
+    assert len(set(which.tolist())) == m["N"]
+    common = {}
+    for ln in text.splitlines():
+        if ln.startswith("COMMON "):
+            _, i, j, vol = ln.split()
+            a, b = sorted((m["elements"][which[int(i)]]["id"], m["elements"][which[int(j)]]["id"]))
+            common[a, b] = float(vol)
+    contacts = {tuple(sorted((c["a"], c["b"]))) for c in m["joints"]["per_contact"]}
+    assert contacts <= set(common)  # every contact's pair was intersected
+    assert max(common[p] for p in contacts) < 1e-3, text
 
 
 def test_gmsh_meshes_the_assembly_for_fea(c2_48_package, tmp_path):

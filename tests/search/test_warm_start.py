@@ -35,8 +35,11 @@ def test_package_becomes_the_same_search_state(c2_48_package, search):
     np.testing.assert_array_equal(a.perm, w.perm)
     m, _ = search.evaluator.measure(st.x, a, st.slot_bevels)
     assert m.feasible  # the package met every tolerance, so its state does
+    # the package's figures are measured on its solids with the joints' setbacks, the
+    # state's without: the setback of a mold edge moves each member's corner a little
+    # differently (second order: ~2e-4 mm on c2-48)
     assert m.congruence_error_mm.value == pytest.approx(
-        man["metrics"]["congruence_error_mm"]["value"], abs=1e-6
+        man["metrics"]["congruence_error_mm"]["value"], abs=1e-3
     )
 
 

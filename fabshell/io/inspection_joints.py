@@ -1,0 +1,149 @@
+"""``fabshell inspect``: the joints re-measured on the solids read back, and the
+volume OCCT finds common to neighbours and to elements meeting at a vertex."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InspectionError
+from .inspection import Check, Inspection, _agree, _failed
+
+
+def _check_joints(
+    ins: Inspection, folder: Path, man: dict, brep_vertices: dict, brep_faces: dict, overlaps: bool
+) -> None:
+    """The joints re-measured on the solids read back (their B-rep vertices) against
+    the manifest's, contact by contact; with ``overlaps``, the volume OCCT finds
+    common to each pair of neighbours."""
+    from ..elements.joints import contact_joints
+
+    J0 = man["joints"]
+    per = J0["per_contact"]
+    names = sorted(brep_faces)
+    index = {n: i for i, n in enumerate(names)}
+    measured = [c for c in per if c["a"] in index and c["b"] in index]
+    if names:
+        V = np.stack([brep_vertices[n] for n in names])
+        pairs = np.array(
+            [(index[c["a"]], c["side_a"], index[c["b"]], c["side_b"]) for c in measured]
+        ).reshape(-1, 4)
+        J = contact_joints(V, pairs)
+    disagree = []
+    for i, c in enumerate(measured):
+        for key, value in (("gap_min_mm", J.gap_min_m[i]), ("gap_max_mm", J.gap_max_m[i])):
+            rec = c[key]
+            if (rec is None) != bool(np.isnan(value)) or (
+                rec is not None and abs(value * 1e3 - rec) > 1e-3
+            ):
+                disagree.append(f"{c['a']}/{c['b']} {key}")
+        if abs(J.bearing_min[i] - c["bearing"]) > 1e-6:
+            disagree.append(f"{c['a']}/{c['b']} bearing")
+    missing = len(per) - len(measured)
+    has = ~np.isnan(J.gap_min_m) if measured else np.zeros(0, bool)
+    tol = J0.get("tolerances") or {}
+    overlap_mm = tol.get("overlap_um", np.inf) * 1e-3
+    for name, value, key, limit, within in (
+        (
+            "joints: smallest gap, mm (B-rep vertices)",
+            J.gap_min_m[has].min() * 1e3 if has.any() else None,
+            "gap_min_mm",
+            -overlap_mm,
+            lambda v, lim: v >= lim,
+        ),
+        (
+            "joints: widest gap, mm (B-rep vertices)",
+            J.gap_max_m[has].max() * 1e3 if has.any() else None,
+            "gap_max_mm",
+            tol.get("widest_mm"),
+            lambda v, lim: v <= lim,
+        ),
+        (
+            "joints: smallest bearing fraction (B-rep vertices)",
+            float(J.bearing_min.min()) if measured else None,
+            "bearing_min",
+            tol.get("bearing_min"),
+            lambda v, lim: v >= lim,
+        ),
+    ):
+        ok = value is not None and J0[key] is not None and _agree(float(value), J0[key], 1e-3)
+        ok = ok and (limit is None or not np.isfinite(limit) or within(float(value), limit))
+        note = ""
+        if missing:
+            ok, note = False, f"{missing} contacts not measured"
+        elif disagree:
+            ok, note = (
+                False,
+                f"{len(disagree)} disagree with the manifest: {', '.join(disagree[:3])}",
+            )
+        shown = None if limit is None or not np.isfinite(limit) else float(limit)
+        ins.checks.append(
+            Check(name, "not measured" if value is None else float(value), J0[key], shown, ok, note)
+        )
+    if not overlaps:
+        return
+    from ..cad.read import overlap_volumes_mm3
+
+    pairs_named = [(c["a"], c["b"]) for c in per]
+    corner_pairs = _vertex_pairs(folder, man, set(pairs_named))
+    try:
+        vol = overlap_volumes_mm3(folder / "assembly.step", pairs_named + corner_pairs) * 1e-3
+    except (InspectionError, KeyError) as exc:
+        _failed(ins, "joints: volume common to neighbours, cm3 (OCCT common)", exc)
+        return
+    vol, corner = vol[: len(pairs_named)], vol[len(pairs_named) :]
+    over = int(np.sum(vol > 1e-3))  # more than 1 mm^3
+    worst = int(np.argmax(vol)) if len(vol) else None
+    ins.checks.append(
+        Check(
+            "joints: volume common to neighbours, cm3 (OCCT common)",
+            float(vol.max()) if len(vol) else 0.0,
+            None,
+            None,
+            # the joints are set back so that none is negative: OCCT's common of
+            # neighbours is empty (at most 1 mm3, round-off of the booleans)
+            over == 0 or not J0.get("tolerances"),
+            f"{over} of {len(vol)} contacts overlap more than 1 mm3, {vol.sum():.4g} cm3 in all"
+            + (f"; largest {per[worst]['a']}/{per[worst]['b']}" if over else ""),
+        )
+    )
+    n_over = int(np.sum(corner > 1e-3))
+    ins.checks.append(
+        Check(
+            "elements meeting at a vertex only: volume common, cm3 (OCCT common)",
+            float(corner.max()) if len(corner) else 0.0,
+            None,
+            None,
+            True,  # reported: the setbacks do not reach it (docs/metrics.md, joints)
+            f"{n_over} of {len(corner)} pairs overlap more than 1 mm3, {corner.sum():.4g} cm3 in all"
+            + (
+                f"; largest {corner_pairs[int(np.argmax(corner))][0]}/"
+                f"{corner_pairs[int(np.argmax(corner))][1]} (reported, not yet prevented)"
+                if n_over
+                else ""
+            ),
+        )
+    )
+
+
+def _vertex_pairs(folder: Path, man: dict, contacts: set) -> list[tuple[str, str]]:
+    """Pairs of elements whose faces share a vertex of ``mesh/planar.obj`` but no edge."""
+    from .obj import read_obj
+
+    try:
+        faces = read_obj(folder / "mesh" / "planar.obj").faces
+    except Exception:  # no mesh: no pairs to add (the mesh rows say why)
+        return []
+    by_vertex: dict[int, list[str]] = {}
+    for e in man["elements"]:
+        for v in faces[e["face"]]:
+            by_vertex.setdefault(int(v), []).append(e["id"])
+    out = set()
+    for ids in by_vertex.values():
+        for i, a in enumerate(ids):
+            for b in ids[i + 1 :]:
+                pair = tuple(sorted((a, b)))
+                if pair not in contacts and (pair[1], pair[0]) not in contacts:
+                    out.add(pair)
+    return sorted(out)
