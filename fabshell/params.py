@@ -76,13 +76,14 @@ PARAMETERS: dict[str, Parameter] = {
         0.10, 1e-3, 2.0, "m", "element thickness tau", "--thickness", metavar="M"
     ),
     "joint_mm": Parameter(
-        5.0,
+        0.0,
         0.0,
         100.0,
         "mm",
         "nominal joint between neighbouring side faces: each mold edge is set back by half of "
         "it, and more where the side faces are not parallel, so that no joint is negative "
-        "(0: a dry joint, the elements touching where they are closest)",
+        "(0, the default: a dry joint with shims, the elements touching where they are closest; "
+        "5: a pad joint; 10-20: mortar)",
         "--joint-mm",
     ),
     "bevel_mode": Parameter(

@@ -103,8 +103,16 @@ def cmd_run(args) -> int:
             raise
         # No k met the tolerances and the best one's elements cannot be built (a
         # degenerate face, say): that is the answer, not a failure of the export.
+        failing = ", ".join(result.metrics.failing())
+        if result.search.feasible:  # the search's solids passed; the set-back ones do not
+            raise ConvergenceError(
+                f"the search's answer (k = {result.search.k}) met every tolerance, but its "
+                f"elements set back for the {params.joint_mm:g} mm joints fail {failing}, and "
+                f"OCCT cannot build one ({exc}), so no package was written; a narrower "
+                "--joint-mm keeps the small elements whole"
+            ) from exc
         raise ConvergenceError(
-            f"no k met every tolerance (failing: {', '.join(result.metrics.failing())}); "
+            f"no k met every tolerance (failing: {failing}); "
             f"the best k found ({result.search.k}) has an element OCCT cannot build "
             f"({exc}), so no package was written; {result.search.established}"
         ) from exc
