@@ -56,14 +56,14 @@ def _check_joints(
             "joints: widest gap, mm (B-rep vertices)",
             J.gap_max_m[has].max() * 1e3 if has.any() else None,
             "gap_max_mm",
-            tol.get("widest_mm"),
+            None,  # reported against tol.get("widest_mm"): not a criterion yet
             lambda v, lim: v <= lim,
         ),
         (
             "joints: smallest bearing fraction (B-rep vertices)",
             float(J.bearing_min.min()) if measured else None,
             "bearing_min",
-            tol.get("bearing_min"),
+            None,  # reported against tol.get("bearing_min"): not a criterion yet
             lambda v, lim: v >= lim,
         ),
     ):

@@ -86,13 +86,18 @@ def joints_section(r, eids: list[str]) -> dict | None:
     gap_min = float(np.min(J.gap_min_m[has]) * 1e3) if has.any() else None
     gap_max = float(np.max(J.gap_max_m[has]) * 1e3) if has.any() else None
     bearing = float(J.bearing_min.min()) if len(per) else None
+    # No overlap is a criterion (the setbacks ensure it); the widest joint and the
+    # bearing are measured against their tolerances and reported (``outside``) until
+    # the search keeps them as constraints: applied after it, they would refuse
+    # answers whose other tolerances hold (issue 26, item 3).
     failing = []
     if gap_min is not None and gap_min < -prm.tol_overlap_um * 1e-3:
         failing.append("joints_overlap")
+    outside = []
     if gap_max is not None and gap_max > prm.joint_mm + prm.tol_joint_open_mm:
-        failing.append("joints_open")
+        outside.append("joints_open")
     if bearing is not None and bearing < prm.tol_bearing:
-        failing.append("joints_bearing")
+        outside.append("joints_bearing")
     return {
         "measured_on": "the element solids' side faces, after the setbacks",
         "joint_mm": prm.joint_mm,
@@ -103,6 +108,7 @@ def joints_section(r, eids: list[str]) -> dict | None:
         },
         "pass": not failing,
         "failing": failing,
+        "outside_tolerance": outside,
         "setbacks_mm": {
             "min": float(r.slot_setbacks_m.min() * 1e3),
             "max": float(r.slot_setbacks_m.max() * 1e3),

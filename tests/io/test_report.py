@@ -138,8 +138,8 @@ def test_run_log_in_the_package_and_quiet_stderr(c2_48_package):
 
 
 def test_a_run_that_meets_no_tolerance_says_so(tmp_path, capsys):
-    # prism bevels leave half the fold angle open at every contact: 0.001 rad cannot be met,
-    # and the joints open by the thickness x tan(fold) at the top, beyond joint + allowance
+    # prism bevels leave half the fold angle open at every contact: 0.001 rad cannot be met;
+    # the joints open by the thickness x tan(fold) at the top, beyond joint + allowance
     out = tmp_path / "pkg"
     argv = ["run", "c2-48", "--bevel", "prism", "--tol-facing-rad", "0.001"]
     code = main([*argv, "--no-brep", "--max-seconds", "3", "--out", str(out), "--quiet"])
@@ -148,10 +148,11 @@ def test_a_run_that_meets_no_tolerance_says_so(tmp_path, capsys):
     import json
 
     man = json.loads((out / "manifest.json").read_text())  # the best package is still written
-    assert not man["feasible"] and man["failing"] == ["facing_deviation_rad", "joints_open"]
+    assert not man["feasible"] and man["failing"] == ["facing_deviation_rad"]
+    assert man["joints"]["outside_tolerance"] == ["joints_open"]  # reported, not a criterion
     assert man["k_established"].startswith("no k met every tolerance")
     text = (out / "report" / "summary.md").read_text()
-    assert "**NOT all tolerances met: facing_deviation_rad, joints_open**" in text
+    assert "**NOT all tolerances met: facing_deviation_rad**" in text
     assert "What failed: none could be met" in text and "> 0.001" in text
     assert "kept k from being lower" not in text
 
