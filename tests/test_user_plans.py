@@ -194,8 +194,8 @@ def test_every_user_plan_gives_a_verified_package_or_a_named_refusal(tmp_path, r
         assert rec["exit"] == 2 and "three supported corners" in err and "--release-corners" in err
     if row.package is True:
         assert rec["exit"] == 0, err
-    elif row.package is False:
-        assert not rec["package"], rec
+    elif row.package is False:  # no verified package: refused, or infeasible and said so
+        assert rec["exit"] != 0, rec
 
 
 def test_a_corpus_package_records_the_form_kept_and_the_repairs(tmp_path):

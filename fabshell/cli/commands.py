@@ -121,9 +121,24 @@ def cmd_run(args) -> int:
     print(f"k: {manifest['k_established']}")
     print(f"package: {out}")
     if not manifest["feasible"]:
+        failing = ", ".join(manifest["failing"])
+        if result.search.feasible:  # what fails is measured on the final solids only
+            j = manifest.get("joints") or {}
+            raise ConvergenceError(
+                f"the search's answer (k = {manifest['k']}) met the tolerances it keeps, but "
+                f"the package fails {failing}"
+                + (
+                    f" ({j['interpenetrating']} pairs of neighbours overlap, the deepest "
+                    f"{j['depth_max_mm']:.3g} mm: an element's body inside its neighbour's, which "
+                    "no setback mends)"
+                    if "joints_overlap" in manifest["failing"] and j.get("depth_max_mm")
+                    else ""
+                )
+                + f"; the package is written for inspection; failing: {failing}"
+            )
         raise ConvergenceError(
             f"no k met every tolerance; the package holds the best k found ({manifest['k']}); "
-            f"failing: {', '.join(manifest['failing'])}"
+            f"failing: {failing}"
         )
     return 0
 

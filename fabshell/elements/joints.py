@@ -32,13 +32,15 @@ from ..core.geometry import cross
 class Joints:
     """Per contact ``(c,)``: ``gap_min_m``, ``gap_max_m`` (NaN where the faces do not
     face each other), ``bearing_a``, ``bearing_b`` (fractions of each face's area
-    in the bearing region), ``bearing_area_m2``."""
+    in the bearing region), ``bearing_area_m2``, ``depth_m`` (the bodies)."""
 
     gap_min_m: np.ndarray
     gap_max_m: np.ndarray
     bearing_a: np.ndarray
     bearing_b: np.ndarray
     bearing_area_m2: np.ndarray
+    # (c,) how deep the two bodies interpenetrate (<= 0: apart; :func:`penetration_depths`)
+    depth_m: np.ndarray | None = None
 
     @property
     def bearing_min(self) -> np.ndarray:
@@ -121,11 +123,12 @@ def contact_joints(V: np.ndarray, pairs: np.ndarray) -> Joints:
     """The joints of the contacts ``pairs (c, 4)`` ``(element a, side a, element b,
     side b)`` between the elements ``V (N, 8, 3)`` (bottom counter-clockwise about
     the outward normal, so every side face's winding points out of its solid)."""
-    S = side_faces(np.asarray(V, float))
-    out = np.array(
-        [face_joint(S[fa, ja], S[fb, jb]) for fa, ja, fb, jb in np.asarray(pairs)]
-    ).reshape(-1, 5)
-    return Joints(out[:, 0], out[:, 1], out[:, 3], out[:, 4], out[:, 2])
+    V = np.asarray(V, float)
+    pairs = np.asarray(pairs).reshape(-1, 4)
+    S = side_faces(V)
+    out = np.array([face_joint(S[fa, ja], S[fb, jb]) for fa, ja, fb, jb in pairs]).reshape(-1, 5)
+    depth = penetration_depths(V[pairs[:, 0]], V[pairs[:, 2]]) if len(pairs) else np.zeros(0)
+    return Joints(out[:, 0], out[:, 1], out[:, 3], out[:, 4], out[:, 2], depth)
 
 
 def set_back(
@@ -138,6 +141,7 @@ def set_back(
     joint_m: float,
     tol_m: float = 1e-6,
     max_rounds: int = 8,
+    max_mend_m: float = 5e-3,
 ):
     """Set the molds' side faces back so that no joint is negative.
 
@@ -162,6 +166,11 @@ def set_back(
         ms = build_molds(mesh, x, a, slot_bevels, thickness_m, bevel_mode, setbacks.reshape(a.k, 4))
         J = contact_joints(ms.elements.vertices, pairs)
         deficit = np.where(np.isnan(J.gap_min_m), 0.0, np.maximum(0.0, -J.gap_min_m))
+        # bodies that overlap beyond the facing side faces (at a contact's ends): a
+        # small overlap is set back like a negative gap; a deep one (an element's
+        # corner inside its neighbour) no setback mends, and is left to fail
+        body = np.where(J.depth_m <= max_mend_m, np.maximum(J.depth_m, 0.0), 0.0)
+        deficit = np.maximum(deficit, body)
         if not len(deficit) or deficit.max() <= tol_m or round_ == max_rounds - 1:
             break  # (after the last round the setbacks are those ms was built with)
         more = np.zeros_like(setbacks)
@@ -171,3 +180,48 @@ def set_back(
         np.maximum.at(more, sb, 0.5 * deficit + tol_m)
         setbacks += np.where(more > tol_m, more, 0.0)
     return setbacks.reshape(a.k, 4), ms, J
+
+
+_EDGES = np.array(
+    [[0, 1], [1, 2], [2, 3], [3, 0], [4, 5], [5, 6], [6, 7], [7, 4], [0, 4], [1, 5], [2, 6], [3, 7]]
+)
+_FACES = np.array(
+    [[0, 1, 2, 3], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]]
+)
+
+
+def penetration_depths(VA: np.ndarray, VB: np.ndarray, chunk: int = 512) -> np.ndarray:
+    """``(m,)``: how deep each pair of convex hexahedra ``VA``, ``VB`` ``(m, 8, 3)``
+    interpenetrates (m; <= 0: apart, by at least that much).
+
+    The separating-axis test: along every face normal of either solid and every
+    cross product of an edge of one with an edge of the other (6 + 6 + 144
+    axes), the overlap of the two solids' projections; the smallest of them is
+    the depth (the shortest move that separates them).  Unlike the joints'
+    gaps, which look only at the two facing side faces, this sees any overlap
+    of the two bodies (at the ends of a contact, or across a corner).
+    """
+    VA = np.asarray(VA, float)
+    VB = np.asarray(VB, float)
+    out = np.empty(len(VA))
+    for s in range(0, len(VA), chunk):
+        A, B = VA[s : s + chunk], VB[s : s + chunk]
+        fa = A[:, _FACES]
+        fb = B[:, _FACES]
+        na = cross(fa[:, :, 2] - fa[:, :, 0], fa[:, :, 3] - fa[:, :, 1])  # (c, 6, 3)
+        nb = cross(fb[:, :, 2] - fb[:, :, 0], fb[:, :, 3] - fb[:, :, 1])
+        ea = A[:, _EDGES[:, 1]] - A[:, _EDGES[:, 0]]  # (c, 12, 3)
+        eb = B[:, _EDGES[:, 1]] - B[:, _EDGES[:, 0]]
+        ee = cross(ea[:, :, None, :], eb[:, None, :, :]).reshape(len(A), -1, 3)
+        axes = np.concatenate([na, nb, ee], axis=1)
+        norm = np.linalg.norm(axes, axis=2)
+        scale = np.maximum(norm.max(axis=1, keepdims=True), 1e-300)
+        usable = norm > 1e-9 * scale  # parallel edges give no axis
+        axes = axes / np.where(usable, norm, 1.0)[..., None]
+        pa = np.einsum("cak,cpk->cap", axes, A)
+        pb = np.einsum("cak,cpk->cap", axes, B)
+        overlap = np.minimum(pa.max(axis=2), pb.max(axis=2)) - np.maximum(
+            pa.min(axis=2), pb.min(axis=2)
+        )
+        out[s : s + chunk] = np.where(usable, overlap, np.inf).min(axis=1)
+    return out

@@ -60,6 +60,13 @@ def _check_joints(
             lambda v, lim: v <= lim,
         ),
         (
+            "joints: deepest interpenetration of neighbours, mm (B-rep vertices)",
+            float(J.depth_m.max() * 1e3) if measured else None,
+            "depth_max_mm",
+            overlap_mm,
+            lambda v, lim: v <= lim,
+        ),
+        (
             "joints: smallest bearing fraction (B-rep vertices)",
             float(J.bearing_min.min()) if measured else None,
             "bearing_min",
@@ -67,7 +74,7 @@ def _check_joints(
             lambda v, lim: v >= lim,
         ),
     ):
-        ok = value is not None and J0[key] is not None and _agree(float(value), J0[key], 1e-3)
+        ok = value is not None and J0.get(key) is not None and _agree(float(value), J0[key], 1e-3)
         ok = ok and (limit is None or not np.isfinite(limit) or within(float(value), limit))
         note = ""
         if missing:
@@ -79,7 +86,14 @@ def _check_joints(
             )
         shown = None if limit is None or not np.isfinite(limit) else float(limit)
         ins.checks.append(
-            Check(name, "not measured" if value is None else float(value), J0[key], shown, ok, note)
+            Check(
+                name,
+                "not measured" if value is None else float(value),
+                J0.get(key),
+                shown,
+                ok,
+                note,
+            )
         )
     if not overlaps:
         return

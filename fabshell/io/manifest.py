@@ -77,9 +77,15 @@ def joints_section(r, eids: list[str]) -> dict | None:
             "gap_min_mm": None if np.isnan(g0) else float(g0 * 1e3),
             "gap_max_mm": None if np.isnan(g1) else float(g1 * 1e3),
             "bearing": float(bm),
+            "depth_mm": float(dp * 1e3),
         }
-        for (fa, ja, fb, jb), g0, g1, bm in zip(
-            pairs, J.gap_min_m, J.gap_max_m, J.bearing_min, strict=True
+        for (fa, ja, fb, jb), g0, g1, bm, dp in zip(
+            pairs,
+            J.gap_min_m,
+            J.gap_max_m,
+            J.bearing_min,
+            J.depth_m if J.depth_m is not None else np.zeros(len(pairs)),
+            strict=True,
         )
     ]
     prm = r.params
@@ -90,8 +96,11 @@ def joints_section(r, eids: list[str]) -> dict | None:
     # bearing are measured against their tolerances and reported (``outside``) until
     # the search keeps them as constraints: applied after it, they would refuse
     # answers whose other tolerances hold (issue 26, item 3).
+    depth = J.depth_m if J.depth_m is not None else np.zeros(len(per))
+    depth_max = float(depth.max() * 1e3) if len(depth) else None
+    overlapping = int(np.sum(depth > prm.tol_overlap_um * 1e-6))
     failing = []
-    if gap_min is not None and gap_min < -prm.tol_overlap_um * 1e-3:
+    if (gap_min is not None and gap_min < -prm.tol_overlap_um * 1e-3) or overlapping:
         failing.append("joints_overlap")
     outside = []
     if gap_max is not None and gap_max > prm.joint_mm + prm.tol_joint_open_mm:
@@ -121,7 +130,8 @@ def joints_section(r, eids: list[str]) -> dict | None:
         if has.any()
         else None,
         "gap_max_mm": gap_max,
-        "interpenetrating": int(np.sum(J.gap_min_m[has] < -prm.tol_overlap_um * 1e-6)),
+        "interpenetrating": overlapping,
+        "depth_max_mm": depth_max,
         "bearing_min": bearing,
         "per_contact": per,
     }
