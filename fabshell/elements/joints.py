@@ -149,7 +149,9 @@ def set_back(
     contact's smallest gap is still below zero (the two side faces are not
     parallel, or their outlines differ from the mold's), each of its two slots
     is set back by half the deficit more, and the solids are built again, until
-    every gap is at least ``-tol_m``.  A slot's setback is shared by every member
+    every gap is at least ``-tol_m``, each slot at most ``max_mend_m`` beyond the
+    half joint (bodies overlapping deeper fail ``joints_overlap`` instead).  A
+    slot's setback is shared by every member
     of its mold, so the members stay congruent to it.  Returns ``(slot setbacks
     (k, 4) m, the MoldSet built with them, their Joints)``.
     """
@@ -178,7 +180,11 @@ def set_back(
         # does not leave it just below zero
         np.maximum.at(more, sa, 0.5 * deficit + tol_m)
         np.maximum.at(more, sb, 0.5 * deficit + tol_m)
-        setbacks += np.where(more > tol_m, more, 0.0)
+        # never more than max_mend_m beyond the nominal half joint in all: a larger
+        # setback would eat small elements away instead of closing a joint
+        setbacks = np.minimum(
+            setbacks + np.where(more > tol_m, more, 0.0), 0.5 * float(joint_m) + max_mend_m
+        )
     return setbacks.reshape(a.k, 4), ms, J
 
 
