@@ -104,21 +104,49 @@ def _faces(shape) -> tuple | None:
     return tuple(out)
 
 
+class StepFile:
+    """A STEP file read once with OCCT: its named solids as arrays (:meth:`solids`) and
+    the volume common to pairs of them (:meth:`overlap_volumes_mm3`).  The OCCT
+    shapes stay inside; what comes out is arrays and :class:`SolidRead`."""
+
+    def __init__(self, path: str | Path):
+        quiet_occt()
+        self.path = Path(path)
+        self._shapes = _step_shapes(self.path)
+
+    def solids(self, faces: bool = True) -> list[SolidRead]:
+        """Every solid (``faces=False``: without their faces)."""
+        from OCP.BRepCheck import BRepCheck_Analyzer
+
+        return [
+            SolidRead(
+                name,
+                bool(BRepCheck_Analyzer(shape).IsValid()),
+                float(solid_volume(shape)),
+                _vertices(shape),
+                _faces(shape) if faces else None,
+            )
+            for name, shape in self._shapes
+        ]
+
+    def overlap_volumes_mm3(self, pairs: list[tuple[str, str]]) -> np.ndarray:
+        """``(len(pairs),)``: the volume (mm^3) common to each pair of named solids (OCCT's
+        boolean common, ``BRepAlgoAPI_Common``): 0 for solids that do not interpenetrate."""
+        from OCP.BRepAlgoAPI import BRepAlgoAPI_Common
+
+        shapes = dict(self._shapes)
+        out = np.zeros(len(pairs))
+        for i, (a, b) in enumerate(pairs):
+            op = BRepAlgoAPI_Common(shapes[a], shapes[b])
+            if not op.IsDone():
+                raise InspectionError(f"{self.path.name}: OCCT cannot intersect {a} and {b}")
+            out[i] = solid_volume(op.Shape())
+        return out
+
+
 def read_step_solids(path: str | Path, faces: bool = True) -> list[SolidRead]:
     """Every solid of the STEP file ``path`` (``faces=False``: without their faces)."""
-    from OCP.BRepCheck import BRepCheck_Analyzer
-
-    quiet_occt()
-    return [
-        SolidRead(
-            name,
-            bool(BRepCheck_Analyzer(shape).IsValid()),
-            float(solid_volume(shape)),
-            _vertices(shape),
-            _faces(shape) if faces else None,
-        )
-        for name, shape in _step_shapes(Path(path))
-    ]
+    return StepFile(path).solids(faces)
 
 
 def read_iges_solids(path: str | Path) -> tuple[int, bool, float]:
@@ -220,17 +248,5 @@ def surface_deviation_mm(path: str | Path, points_mm: np.ndarray, on_curve: np.n
 
 
 def overlap_volumes_mm3(path: str | Path, pairs: list[tuple[str, str]]) -> np.ndarray:
-    """``(len(pairs),)``: the volume (mm^3) common to each pair of named solids of the
-    STEP file ``path`` (OCCT's boolean common, ``BRepAlgoAPI_Common``): 0 for
-    elements that do not interpenetrate."""
-    from OCP.BRepAlgoAPI import BRepAlgoAPI_Common
-
-    quiet_occt()
-    shapes = dict(_step_shapes(Path(path)))
-    out = np.zeros(len(pairs))
-    for i, (a, b) in enumerate(pairs):
-        op = BRepAlgoAPI_Common(shapes[a], shapes[b])
-        if not op.IsDone():
-            raise InspectionError(f"{Path(path).name}: OCCT cannot intersect {a} and {b}")
-        out[i] = solid_volume(op.Shape())
-    return out
+    """:meth:`StepFile.overlap_volumes_mm3` of the STEP file ``path``."""
+    return StepFile(path).overlap_volumes_mm3(pairs)

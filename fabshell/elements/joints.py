@@ -108,15 +108,13 @@ def face_joint(A: np.ndarray, B: np.ndarray) -> tuple[float, float, float, float
     region = _clip(B2, A2)
     area = abs(_area2(region)) if len(region) >= 3 else 0.0
     area_a, area_b = abs(_area2(A2)), abs(_area2(B2))
-    # B's true area (its projection onto A's plane is foreshortened by n_a . n_b)
-    area_b_true = area_b / max(abs(float(n_a @ n_b)), 1e-12)
     if area <= 1e-12 * max(area_a, 1e-300):
         return np.nan, np.nan, 0.0, 0.0, 0.0
     P = o + region[:, :1] * u + region[:, 1:] * w
-    denom = float(n_a @ n_b)
-    t = ((B.mean(axis=0) - P) @ n_b) / denom
-    area_on_b = area / max(abs(denom), 1e-12)
-    return float(t.min()), float(t.max()), area, area / area_a, area_on_b / area_b_true
+    t = ((B.mean(axis=0) - P) @ n_b) / float(n_a @ n_b)
+    # B's fraction: the region and B are both foreshortened by n_a . n_b in A's plane,
+    # so the ratio of their projections is the ratio on B itself
+    return float(t.min()), float(t.max()), area, area / area_a, area / area_b
 
 
 def contact_joints(V: np.ndarray, pairs: np.ndarray) -> Joints:

@@ -134,7 +134,7 @@ def inspect_package(
     the volume common to every pair of neighbours with OCCT's boolean (about
     20 ms a pair).
     """
-    from ..cad.read import read_step_solids
+    from ..cad.read import StepFile
     from ..core.progress import call
 
     folder = Path(folder)
@@ -144,10 +144,11 @@ def inspect_package(
     t0 = time.perf_counter()
     call(progress, "inspect: reading assembly.step")
     try:
-        solids = read_step_solids(folder / "assembly.step")
+        assembly = StepFile(folder / "assembly.step")  # read once: solids and overlaps
+        solids = assembly.solids()
     except InspectionError as exc:
         _failed(ins, "solids in assembly.step", exc)
-        solids = []
+        assembly, solids = None, []
     ins.seconds["read_step"] = time.perf_counter() - t0
     t = time.perf_counter()
     brep_vertices, brep_faces = _check_solids(ins, solids, els)
@@ -164,7 +165,7 @@ def inspect_package(
         call(progress, "inspect: joints")
         from .inspection_joints import _check_joints
 
-        _check_joints(ins, folder, man, brep_vertices, brep_faces, overlaps and bool(solids))
+        _check_joints(ins, folder, man, brep_vertices, brep_faces, assembly if overlaps else None)
         ins.seconds["joints"] = time.perf_counter() - t
     t = time.perf_counter()
     call(progress, "inspect: surface")

@@ -12,11 +12,17 @@ from .inspection import Check, Inspection, _agree, _failed
 
 
 def _check_joints(
-    ins: Inspection, folder: Path, man: dict, brep_vertices: dict, brep_faces: dict, overlaps: bool
+    ins: Inspection,
+    folder: Path,
+    man: dict,
+    brep_vertices: dict,
+    brep_faces: dict,
+    assembly=None,
 ) -> None:
     """The joints re-measured on the solids read back (their B-rep vertices) against
-    the manifest's, contact by contact; with ``overlaps``, the volume OCCT finds
-    common to each pair of neighbours."""
+    the manifest's, contact by contact; with ``assembly`` (the
+    :class:`~fabshell.cad.read.StepFile` already read), the volume OCCT finds common
+    to each pair of neighbours."""
     from ..elements.joints import contact_joints
 
     J0 = man["joints"]
@@ -95,14 +101,12 @@ def _check_joints(
                 note,
             )
         )
-    if not overlaps:
+    if assembly is None:
         return
-    from ..cad.read import overlap_volumes_mm3
-
     pairs_named = [(c["a"], c["b"]) for c in per]
     corner_pairs = _vertex_pairs(folder, man, set(pairs_named))
     try:
-        vol = overlap_volumes_mm3(folder / "assembly.step", pairs_named + corner_pairs) * 1e-3
+        vol = assembly.overlap_volumes_mm3(pairs_named + corner_pairs) * 1e-3
     except (InspectionError, KeyError) as exc:
         _failed(ins, "joints: volume common to neighbours, cm3 (OCCT common)", exc)
         return
