@@ -88,3 +88,31 @@ def call(progress, message: str) -> None:
     """Call ``progress(message)`` if a progress callable was given."""
     if progress is not None:
         progress(message)
+
+
+def with_budget(progress, t0: float, budget_s: float, attempts=None, read=lambda: 0):
+    """``progress`` with the search's budget in every ``"k search: ..."`` line:
+    ``"k search [14 s of 120 s, 106 s left]: ..."`` (and ``"attempt 230 of 2000"``
+    when the budget is in attempts); None stays None.  ``t0``: when the budget
+    began (``time.perf_counter()``); ``read()``: the attempts read so far."""
+    if progress is None:
+        return None
+
+    def say(message: str) -> None:
+        head, sep, rest = message.partition("k search: ")
+        if sep and not head:
+            used = time.perf_counter() - t0
+            clock = (
+                f"{used:.0f} s of {budget_s:.0f} s, {max(budget_s - used, 0):.0f} s left"
+                if budget_s < 1e5
+                else f"{used:.0f} s"
+            )
+            if attempts:
+                clock += f"; attempt {read()} of {attempts}"
+            message = f"k search [{clock}]: {rest}"
+        progress(message)
+
+    for name in ("done", "text", "log"):  # a Progress keeps its other faces
+        if hasattr(progress, name):
+            setattr(say, name, getattr(progress, name))
+    return say

@@ -99,7 +99,7 @@ def levenberg_marquardt(
                 break
             mu *= 4.0
         if progress:
-            progress(f"least squares: iteration {it}, cost {cost:.4g}")
+            progress(f"least squares step {it}, misfit {cost:.3g}")
         if not accepted:
             stopped = "no decrease"
             break

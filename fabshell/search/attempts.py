@@ -95,7 +95,7 @@ class Attempts:
         if mu0 is not None:
             prob.opt = replace(prob.opt, lm_mu0=mu0, lm_carry_mu=True)
         z0 = prob.initial_z()
-        prefix = f"k search: k = {a.k} ({note.strip() or 'attempt'}): "
+        prefix = f"k search: trying {a.k} molds ({note.strip() or 'attempt'}): "
         res = optimize(
             prob, z0, None if self.progress is None else (lambda m: self.progress(prefix + m))
         )

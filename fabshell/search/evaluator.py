@@ -207,14 +207,18 @@ class ShellEvaluator:
         )
 
     def bevels_may_rescue(self, metrics: Metrics, worst: dict[str, float]) -> bool:
-        """Whether facing (and the joints it opens) is all a result misses, so that
-        better bevels alone could make it a result (mold bevels: the bevels move no
-        vertex)."""
-        failing = metrics.failing()
+        """Whether facing and the joints are all a result misses, so that better
+        bevels alone could make it a result (mold bevels: the bevels move no
+        vertex).  The bearing is among them: where facing is met, the plane two
+        neighbours share may still turn about their common bottom edge, and the
+        bisectors' choice of it can leave a short side face bearing on too little
+        of its neighbour (c2-3072's orbits: 0.456 with the bisectors, 0.512 with
+        the minimax bevels, facing 2e-9 rad with both)."""
+        failing = set(metrics.failing())
         return (
             self.mode is BevelMode.MOLD
-            and "facing_deviation_rad" in failing
-            and set(failing) <= {"facing_deviation_rad", "joints_open"}
+            and bool(failing)
+            and failing <= {"facing_deviation_rad", "joints_open", "joints_bearing"}
             and worst.get("area", 0.0) <= 1.0
         )
 

@@ -197,16 +197,33 @@ class MergeSearch(CandidateOrder, Attempts, FinalPass, Paths, Conclusion):
         bevels = prob.slot_bevels(z).copy()  # the bisectors: facing 0 on exact orbits
         if self.mode is BevelMode.MOLD:
             m0, _ = self.evaluator.measure(self.mesh.vertices, a, bevels)
-            if m0.folded_solids:  # a short edge between inward-leaning sides folds a top
+            # a short edge between inward-leaning sides folds a top; or the
+            # bisectors meet facing but not the bearing (see bevels_may_rescue)
+            if m0.folded_solids or self.evaluator.bevels_may_rescue(m0, {}):
                 b_lp, _ = minimax_bevels(prob, self.mesh.vertices, self.params.thickness_m)
                 if b_lp is not None:
-                    bevels = b_lp
+                    m_lp, _ = self.evaluator.measure(self.mesh.vertices, a, b_lp)
+                    if m0.folded_solids or m_lp.feasible:
+                        bevels = b_lp
         return SearchState(lab, perm, self.mesh.vertices.copy(), bevels)
 
     def run(self, max_seconds: float | None = None, start: WarmStart | None = None) -> SearchResult:
+        from ..core.progress import with_budget
+
+        plain = self.progress
+        budget = self.params.max_seconds if max_seconds is None else max_seconds
+        self.attempts_read = 0
+        self.progress = with_budget(
+            plain,
+            time.perf_counter(),
+            budget,
+            int(self.params.max_attempts) or None,
+            lambda: self.attempts_read,
+        )
         try:
             return self._run(max_seconds, start)
         finally:
+            self.progress = plain
             self.close_workers()
 
     def _run(self, max_seconds: float | None, start: WarmStart | None) -> SearchResult:

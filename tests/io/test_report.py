@@ -131,7 +131,8 @@ def test_run_log_in_the_package_and_quiet_stderr(c2_48_package):
     for stage in (
         "form finding",
         "symmetry: g = 4",
-        "k search: 12 symmetry orbits",
+        "]: 12 symmetry orbits",  # "k search [0 s of 120 s, 120 s left]: ..."
+        "s left]: trying ",
         "package: 48 elements",
     ):
         assert stage in log, f"{stage!r} missing from fabshell.log"
