@@ -26,7 +26,11 @@ def _edges_or_auto(text: str) -> int | str:
 
 def _add_input_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("case", nargs="?", help="built-in case (see `fabshell cases`)")
-    p.add_argument("--mesh", metavar="FILE.obj", help="a plan (quad mesh, z = 0) from a file")
+    p.add_argument(
+        "--mesh",
+        metavar="FILE",
+        help="a plan (quad mesh, z = 0) from an OBJ or a Rhino .3dm file",
+    )
     p.add_argument(
         "--supports",
         action="append",
@@ -64,7 +68,7 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
     (each a design-file key of the same name)."""
     from ..params import PARAMETERS
 
-    g = p.add_argument_group("parameters (docs/parameters.md; defaults: SPEC section 7)")
+    g = p.add_argument_group("parameters (each described in docs/parameters.md, with its default)")
     for key, par in PARAMETERS.items():
         if par.flag is None:
             continue

@@ -90,7 +90,7 @@ def load_mesh_file(
     formfound: bool = False,
     release_corners: int | str = 0,
 ) -> ShellInput:
-    """A user's quad mesh from OBJ.
+    """A user's quad mesh from an OBJ or a Rhino ``.3dm`` file (:mod:`fabshell.io.mesh3dm`).
 
     ``supports``: support rules (:mod:`fabshell.io.supports`); when None, a
     ``<name>.tags.json`` sidecar next to the file is used if there is one.
@@ -110,7 +110,12 @@ def load_mesh_file(
     path = Path(path)
     if not path.is_file():
         raise InputError(f"mesh file {path} does not exist")
-    obj = read_obj(path)
+    if path.suffix.lower() == ".3dm":
+        from .mesh3dm import read_3dm_mesh
+
+        obj = read_3dm_mesh(path)
+    else:
+        obj = read_obj(path)
     sidecar = None
     if not supports and tags_path(path).is_file():
         sidecar = tags_path(path)

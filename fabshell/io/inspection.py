@@ -190,6 +190,16 @@ def inspect_package(
         _check_bom(ins, folder, man, mold_volumes, vols)
     except InspectionError as exc:
         _failed(ins, "bom.csv against the solids", exc)
+    if "assembly.3dm" in man.get("files", {}) or (folder / "assembly.3dm").exists():
+        # (a package written before the Rhino file has none, and no row)
+        from ..errors import ExportError
+        from .inspection_rhino import _check_3dm
+
+        call(progress, "inspect: reading assembly.3dm")
+        try:
+            _check_3dm(ins, folder, man)
+        except (ExportError, OSError) as exc:
+            _failed(ins, "solids in assembly.3dm (rhino3dm)", exc)
     if iges:
         t = time.perf_counter()
         call(progress, "inspect: reading assembly.igs")
