@@ -44,7 +44,7 @@ def _shell_input(args, cfg: dict | None = None):
         _pick(getattr(args, "formfound", None) or None, cfg, "input", "formfound", False)
     )
     if case and mesh:
-        raise InputError("give either a CASE or --mesh FILE.obj, not both")
+        raise InputError("give either a CASE or --mesh FILE, not both")
     if mesh:
         return load_mesh_file(
             mesh, supports, level=level, formfound=formfound, release_corners=release
@@ -57,9 +57,16 @@ def _shell_input(args, cfg: dict | None = None):
         raise InputError("--supports applies to --mesh; a built-in case has its own supports")
     if formfound:
         raise InputError("--formfound applies to --mesh (a shell form-found elsewhere)")
-    from ..io.cases import DEFAULT_CASE
+    if not case:
+        from ..io.cases import case_names
 
-    return load_case(case or DEFAULT_CASE, level)
+        raise InputError(
+            "give what to run: a built-in case (one of "
+            f"{', '.join(case_names())}, e.g. c2-48), your own plan "
+            "(`--mesh plan.obj --supports boundary-except-corners`), or a design file "
+            "(`--config design.toml`, from `fabshell init`); docs/tutorial.md shows each"
+        )
+    return load_case(case, level)
 
 
 def _formfind_options(args, shell, cfg: dict | None = None):

@@ -1,9 +1,11 @@
-"""The bill of materials, ``bom.csv``: one row per mold and a total row.
+"""The bill of materials, ``bom.csv``: one row per mold, nothing else.
 
 Columns: ``mold, count, area_m2, volume_m3, mass_kg, total_volume_m3,
 total_mass_kg, element_ids`` (area: the mold's bottom face; volume and mass
 of one element; totals over the mold's elements; mass at the run's
-``density_kg_m3``).  :func:`read_bom` reads one back for ``fabshell inspect``.
+``density_kg_m3``).  The shell's totals are not a row (a spreadsheet's column
+sum would count them twice): ``report/summary.md`` gives them.
+:func:`read_bom` reads one back for ``fabshell inspect``.
 """
 
 from __future__ import annotations
@@ -30,7 +32,6 @@ COLUMNS = (
 
 def write_bom(path: Path, manifest: dict, density_kg_m3: float) -> None:
     """One row per mold: count, element ids, area and volume of one element, mass, totals."""
-    els = {e["id"]: e for e in manifest["elements"]}
     with open(path, "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
         w.writerow(list(COLUMNS))
@@ -52,16 +53,10 @@ def write_bom(path: Path, manifest: dict, density_kg_m3: float) -> None:
                     " ".join(c["members"]),
                 ]
             )
-        total_v = sum(
-            float(volumes(np.vstack([e["bottom"], e["top"]])[None])[0]) for e in els.values()
-        )
-        w.writerow(
-            ["total", len(els), "", "", "", f"{total_v:.6f}", f"{total_v * density_kg_m3:.3f}", ""]
-        )
 
 
 def read_bom(path: str | Path) -> dict[str, dict[str, str]]:
-    """``{mold id (or "total"): {column: text}}`` from a ``bom.csv``."""
+    """``{mold id: {column: text}}`` from a ``bom.csv``."""
     path = Path(path)
     try:
         with open(path, newline="", encoding="utf-8") as fh:

@@ -409,8 +409,6 @@ for _level, _n in enumerate((48, 192, 768, 3072)):
         )
     )
 
-DEFAULT_CASE = "c2-48"
-
 
 def case_names() -> list[str]:
     return list(_CASES)

@@ -11,10 +11,12 @@ def _check_bom(
     ins: Inspection, folder: Path, man: dict, mold_volumes: dict, element_volumes: dict
 ) -> None:
     """``bom.csv`` against the re-read solids: every mold's row (count, element ids,
-    volume and mass of one element, totals) and the total row."""
+    volume and mass of one element, totals), and the rows' counts against the
+    shell's elements."""
     from .bom import read_bom
 
     rows = read_bom(folder / "bom.csv")
+    all_rows = dict(rows)
     density = float(man["parameters"]["density_kg_m3"])
     problems: list[str] = []
 
@@ -44,19 +46,9 @@ def _check_bom(
         ):
             if not close(r[column], value, decimals):
                 problems.append(f"{c['id']}: {column} {r[column]}, measured {value:.{decimals}f}")
-    total = rows.pop("total", None)
-    if total is None:
-        problems.append("no total row")
-    else:
-        v = sum(element_volumes.values())
-        if int(total["count"]) != len(man["elements"]):
-            problems.append(f"total: count {total['count']}, {len(man['elements'])} elements")
-        if element_volumes and not close(total["total_volume_m3"], v, 6):
-            problems.append(f"total: total_volume_m3 {total['total_volume_m3']}, measured {v:.6f}")
-        if element_volumes and not close(total["total_mass_kg"], v * density, 3):
-            problems.append(
-                f"total: total_mass_kg {total['total_mass_kg']}, measured {v * density:.3f}"
-            )
+    counted = sum(int(r["count"]) for r in all_rows.values() if r["count"].isdigit())
+    if counted != len(man["elements"]):
+        problems.append(f"the rows count {counted} elements, the shell has {len(man['elements'])}")
     problems += [f"{m}: not a mold of the manifest" for m in rows]
     ins.checks.append(
         Check(
@@ -65,6 +57,6 @@ def _check_bom(
             0,
             None,
             not problems,
-            "; ".join(problems[:4]) or f"{len(man['clusters'])} molds and the total agree",
+            "; ".join(problems[:4]) or f"{len(man['clusters'])} molds agree, {counted} elements",
         )
     )

@@ -384,13 +384,14 @@ def summary_markdown(man: dict, images: list[str]) -> str:
     dens = man["parameters"]["density_kg_m3"]
     from ..elements.metrics import volumes
 
-    total_mass = 0.0
+    total_mass = total_volume = 0.0
     for c in man["clusters"]:
         V = np.array(c["mold_vertices"])
         B = V[:4]
         area = 0.5 * np.linalg.norm(np.cross(B[2] - B[0], B[3] - B[1]))
         vol = float(volumes(V[None])[0])
         total_mass += vol * dens * c["count"]
+        total_volume += vol * c["count"]
         members = c["members"]
         shown = " ".join(members[:8]) + (
             f" ... ({len(members)} in all)" if len(members) > 8 else ""
@@ -400,7 +401,9 @@ def summary_markdown(man: dict, images: list[str]) -> str:
         )
     lines += [
         "",
-        f"Total mass {total_mass / 1000:.1f} t at {dens:g} kg/m3 (see `bom.csv`).",
+        f"In all: {man['N']} elements from {len(man['clusters'])} molds, "
+        f"{total_volume:.3f} m3, {total_mass / 1000:.1f} t at {dens:g} kg/m3 "
+        "(`bom.csv` has one row per mold and no total row, so that its columns sum).",
         "",
         "## Time per stage",
         "",

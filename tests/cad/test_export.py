@@ -128,15 +128,16 @@ def test_molds_in_their_frame_and_placed_by_the_manifest(c2_48_package):
 def test_bom(c2_48_package):
     _, out, m = c2_48_package
     rows = list(csv.DictReader(open(out / "bom.csv")))
-    molds = [r for r in rows if r["mold"] != "total"]
-    assert len(molds) == m["k"]
-    assert sum(int(r["count"]) for r in molds) == m["N"]
-    for r in molds:
+    assert len(rows) == m["k"]  # one row per mold, no total row (its columns sum)
+    assert sum(int(r["count"]) for r in rows) == m["N"]
+    for r in rows:
         assert float(r["mass_kg"]) == pytest.approx(float(r["volume_m3"]) * 2400.0, rel=1e-4)
         assert len(r["element_ids"].split()) == int(r["count"])
-    total = [r for r in rows if r["mold"] == "total"][0]
     vol = sum(volumes(np.vstack([e["bottom"], e["top"]])[None])[0] for e in m["elements"])
-    assert float(total["total_volume_m3"]) == pytest.approx(vol, rel=1e-5)
+    # the molds' volumes times their counts: the shell's volume within the volume spread
+    assert sum(float(r["total_volume_m3"]) for r in rows) == pytest.approx(vol, rel=5e-3)
+    summary = (out / "report" / "summary.md").read_text()
+    assert f"In all: {m['N']} elements from {m['k']} molds" in summary
 
 
 def test_iges_keeps_solids(c2_48_package):

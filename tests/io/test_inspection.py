@@ -102,9 +102,9 @@ def _edit_bom(folder, edit):
         ),
         ("row", lambda r: [x for x in r if x["mold"] != "M03"], "M03: no row"),
         (
-            "total",
-            lambda r: [dict(x, total_mass_kg="1.000") if x["mold"] == "total" else x for x in r],
-            "total: total_mass_kg 1.000",
+            "total row",
+            lambda r: r + [dict(r[0], mold="total", count=str(sum(int(x["count"]) for x in r)))],
+            "total: not a mold of the manifest",
         ),
     ],
 )
