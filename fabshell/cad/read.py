@@ -177,9 +177,10 @@ def read_iges_solids(path: str | Path) -> tuple[int, bool, float]:
     return n, bool(valid), float(sum(volumes))
 
 
-def surface_deviation_mm(path: str | Path, points_mm: np.ndarray, on_curve: np.ndarray) -> float:
-    """Largest distance (mm) of ``points_mm (n, 3)`` to the surface of the STEP file
-    ``path`` (points with ``on_curve`` False) or to its boundary curves (True).
+def surface_deviation_mm(path: str | Path, points_mm: np.ndarray, curve_of: np.ndarray) -> float:
+    """Largest distance (mm) of ``points_mm (n, 3)`` to their targets in the STEP file
+    ``path``: ``curve_of (n,)`` -1 for the surface, else the index of the point's
+    boundary curve (the file's free edges, in the order they were written).
 
     The surface is a height field whose parameters are plan x and y in metres,
     so each projection is seeded at the point's own (x, y) / 1000.
@@ -221,29 +222,29 @@ def surface_deviation_mm(path: str | Path, points_mm: np.ndarray, on_curve: np.n
     ad = GeomAdaptor_Surface(surf)
     ext = Extrema_GenLocateExtPS(ad, 1e-12, 1e-12)
     worst = 0.0
-    for i in np.flatnonzero(~on_curve):
+    if curve_of.max(initial=-1) >= len(curves):
+        raise InspectionError(
+            f"{path.name} holds {len(curves)} boundary curves; the manifest has more"
+        )
+    for i in np.flatnonzero(curve_of == -1):
         p = points_mm[i]
         ext.Perform(gp_Pnt(*map(float, p)), float(p[0] / 1000.0), float(p[1] / 1000.0))
         if not ext.IsDone():
             raise InspectionError(f"projection of vertex {i} on {path.name} failed")
         worst = max(worst, np.sqrt(ext.SquareDistance()))
-    for i in np.flatnonzero(on_curve):
+    for i in np.flatnonzero(curve_of >= 0):
         q = gp_Pnt(*map(float, points_mm[i]))
-        best = np.inf
-        for ca in curves:
-            # a global search: a local one started from a few samples can settle on
-            # the far side of a closed boundary loop
-            gx = Extrema_ExtPC(q, ca, 1e-12)
-            ends = [
-                q.Distance(ca.Value(ca.FirstParameter())),
-                q.Distance(ca.Value(ca.LastParameter())),
-            ]
-            dd = min(ends)
-            if gx.IsDone():
-                for j in range(1, gx.NbExt() + 1):
-                    dd = min(dd, float(np.sqrt(gx.SquareDistance(j))))
-            best = min(best, dd)
-        worst = max(worst, best)
+        ca = curves[int(curve_of[i])]
+        # a global search: a local one started from a few samples can settle on
+        # the far side of a closed boundary loop
+        gx = Extrema_ExtPC(q, ca, 1e-12)
+        dd = min(
+            q.Distance(ca.Value(ca.FirstParameter())), q.Distance(ca.Value(ca.LastParameter()))
+        )
+        if gx.IsDone():
+            for j in range(1, gx.NbExt() + 1):
+                dd = min(dd, float(np.sqrt(gx.SquareDistance(j))))
+        worst = max(worst, dd)
     return float(worst)
 
 

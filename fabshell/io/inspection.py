@@ -492,10 +492,20 @@ def _surface_deviation(folder: Path, man: dict) -> float:
     )
     on_curve = np.zeros(len(x), bool)
     on_curve[list(boundary | support)] = True
-    # interior supports have no curve: the optimizer keeps them fixed, they are measured on the surface
+    # each vertex's target, by the design surface's rule: a boundary chain's inner
+    # vertices go to its curve; a chain's end to the supported chain's curve if it
+    # ends one, else to the first chain it ends; interior supports have no curve
+    # and are measured on the surface (the optimizer keeps them fixed)
     chains = man["design_surface"]["boundary_curves"]
-    in_chain = np.zeros(len(x), bool)
-    for c in chains:
-        in_chain[c["vertices"]] = True
-    on_curve &= in_chain
-    return surface_deviation_mm(folder / "surface.step", x / MM, on_curve) * MM
+    curve_of = np.full(len(x), -1, np.int64)
+    for ci, c in enumerate(chains):
+        ids = c["vertices"] if c["closed"] else c["vertices"][1:-1]
+        curve_of[ids] = ci
+    for ci, c in enumerate(chains):
+        if c["closed"]:
+            continue
+        for end in (c["vertices"][0], c["vertices"][-1]):
+            if curve_of[end] < 0 or c["supported"]:
+                curve_of[end] = ci
+    curve_of[~on_curve] = -1
+    return surface_deviation_mm(folder / "surface.step", x / MM, curve_of) * MM

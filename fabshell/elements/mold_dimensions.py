@@ -1,0 +1,132 @@
+"""What a mold shop builds a mold from: each master solid's dimensions, its side
+faces unfolded flat, and which molds are mirror images of each other.
+
+A master solid ``M (8, 3)`` is in its own frame (:mod:`fabshell.elements.molds`):
+bottom 0-3 on z = 0, counter-clockwise seen from +z, top 4-7 above them; side
+j runs from bottom vertex j to j + 1.  Every figure here comes from those
+vertices alone:
+
+* edge lengths ``|b_{j+1} - b_j|`` (bottom) and ``|t_{j+1} - t_j|`` (top), m;
+* diagonals ``|b_2 - b_0|``, ``|b_3 - b_1|`` (and the top's), m;
+* corner angles of the bottom and top outlines, degrees (the top's in its own
+  plane);
+* the bevel of side j: the angle between its side face and the vertical
+  plane through its bottom edge, degrees, positive where the face leans out
+  (``atan(outward offset of the top edge / height)``, the sense of the
+  manifest's ``bevels_rad``);
+* side j's template: the side face turned flat about its bottom edge, bottom
+  edge on the x axis from (0, 0) to (L, 0), the top edge above it, m.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.geometry import cross
+
+
+@dataclass(frozen=True)
+class MoldDimensions:
+    """Per mold ``(k, ...)``, metres and degrees (see the module docstring)."""
+
+    bottom_edges_m: np.ndarray  # (k, 4)
+    top_edges_m: np.ndarray  # (k, 4)
+    bottom_diagonals_m: np.ndarray  # (k, 2)
+    top_diagonals_m: np.ndarray  # (k, 2)
+    bottom_angles_deg: np.ndarray  # (k, 4) at bottom vertex j
+    top_angles_deg: np.ndarray  # (k, 4)
+    bevels_deg: np.ndarray  # (k, 4) of side j
+    height_m: np.ndarray  # (k,) the top's largest height above the bottom
+    templates_m: np.ndarray  # (k, 4, 4, 2): side j flat, (b_j, b_j+1, t_j+1, t_j)
+
+
+def _corner_angles(P: np.ndarray) -> np.ndarray:
+    """``(k, 4)`` interior angles (degrees) of the quads ``P (k, 4, 3)`` at each vertex."""
+    a = np.roll(P, 1, axis=1) - P
+    b = np.roll(P, -1, axis=1) - P
+    cos = np.einsum("kjc,kjc->kj", a, b) / (np.linalg.norm(a, axis=2) * np.linalg.norm(b, axis=2))
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def mold_dimensions(M: np.ndarray) -> MoldDimensions:
+    """The dimensions of the master solids ``M (k, 8, 3)`` (their own frames)."""
+    M = np.asarray(M, float).reshape(-1, 8, 3)
+    B, T = M[:, :4], M[:, 4:]
+    nxt = np.roll(np.arange(4), -1)
+    be = np.linalg.norm(B[:, nxt] - B, axis=2)
+    te = np.linalg.norm(T[:, nxt] - T, axis=2)
+    bd = np.stack(
+        [np.linalg.norm(B[:, 2] - B[:, 0], axis=1), np.linalg.norm(B[:, 3] - B[:, 1], axis=1)], 1
+    )
+    td = np.stack(
+        [np.linalg.norm(T[:, 2] - T[:, 0], axis=1), np.linalg.norm(T[:, 3] - T[:, 1], axis=1)], 1
+    )
+    # side j: u along its bottom edge, n its outward horizontal normal (bottom ccw from +z)
+    u = (B[:, nxt] - B) / be[..., None]
+    up = np.array([0.0, 0.0, 1.0])
+    n = cross(u, np.broadcast_to(up, u.shape))
+    mid_top = 0.5 * (T + T[:, nxt])
+    mid_bot = 0.5 * (B + B[:, nxt])
+    d = mid_top - mid_bot
+    bevel = np.degrees(np.arctan2(np.einsum("kjc,kjc->kj", d, n), d[..., 2]))
+    # templates: the side face's own plane, x along the bottom edge, y up the face
+    S = np.stack([B, B[:, nxt], T[:, nxt], T], axis=2)  # (k, 4, 4, 3)
+    rel = S - S[:, :, :1]
+    x = np.einsum("kjpc,kjc->kjp", rel, u)
+    w = rel - x[..., None] * u[:, :, None]
+    y = np.linalg.norm(w, axis=3)  # the points above the bottom edge, in the face's plane
+    templates = np.stack([x, y], axis=3)
+    return MoldDimensions(
+        be,
+        te,
+        bd,
+        td,
+        _corner_angles(B),
+        _corner_angles(T),
+        bevel,
+        T[..., 2].max(axis=1) - B[..., 2].min(axis=1),
+        templates,
+    )
+
+
+def _rigid_error(A: np.ndarray, B: np.ndarray) -> float:
+    """Largest vertex distance after the best rotation and translation of ``A`` onto ``B``."""
+    ca, cb = A.mean(0), B.mean(0)
+    U, _, Vt = np.linalg.svd((A - ca).T @ (B - cb))
+    R = Vt.T @ np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))]) @ U.T
+    return float(np.linalg.norm((A - ca) @ R.T + cb - B, axis=1).max())
+
+
+# the vertex orders of a mold read mirrored: bottom and top reversed, each start
+_MIRROR_ORDERS = [
+    np.r_[np.roll(np.arange(4)[::-1], s), 4 + np.roll(np.arange(4)[::-1], s)] for s in range(4)
+]
+
+
+def mirror_pairs(M: np.ndarray, tol_m: float) -> list[tuple[int, int, float]]:
+    """Pairs ``(i, j, error m)`` of molds where j is the mirror image of i within
+    ``tol_m`` (the largest vertex distance of i reflected onto j, over the four
+    starting vertices of the reversed order) and not congruent to i by a rotation
+    (then it would be one mold).  Candidates are the molds whose sorted edge
+    lengths agree to ``tol_m``; ``M (k, 8, 3)``."""
+    M = np.asarray(M, float).reshape(-1, 8, 3)
+    dims = mold_dimensions(M)
+    sig = np.sort(np.hstack([dims.bottom_edges_m, dims.top_edges_m]), axis=1)
+    from scipy.spatial import cKDTree
+
+    out = []
+    reflect = np.array([1.0, -1.0, 1.0])
+    for i, j in sorted(cKDTree(sig).query_pairs(2 * tol_m, p=np.inf)):
+        mirrored = M[i] * reflect
+        err = min(_rigid_error(mirrored[o], M[j]) for o in _MIRROR_ORDERS)
+        if err > tol_m:
+            continue
+        same = min(
+            _rigid_error(M[i][np.r_[np.roll(np.arange(4), s), 4 + np.roll(np.arange(4), s)]], M[j])
+            for s in range(4)
+        )
+        if same > tol_m:
+            out.append((int(i), int(j), err))
+    return out

@@ -1,0 +1,250 @@
+"""Shop drawings of the molds: ``drawings/Mxx.dxf`` per mold, ``drawings/molds.pdf``
+(every mold on a few sheets) and ``drawings/molds.csv`` (the dimension table).
+I/O only: every figure is from :mod:`fabshell.elements.mold_dimensions`.
+
+Each DXF (ezdxf, R2010, millimetres) holds, left to right, the bottom face in
+true shape, the top face in true shape (turned into the drawing's plane) and
+the four side faces unfolded about their bottom edges, every one a closed
+polyline on its layer (``BOTTOM``, ``TOP``, ``SIDES``), with real DIMENSION
+entities (``DIMENSIONS``) on every edge, on both diagonals of the bottom and
+top and at every corner, so that a reader measures them from the file (the
+test does: each against the solid, to 0.01 mm); text (``TEXT``) gives the
+mold id, how many to cast and of which elements, each side's bevel in
+degrees, and the mold it is a mirror image of, if any.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from ..elements.mold_dimensions import MoldDimensions, mirror_pairs, mold_dimensions
+
+MM = 1000.0
+
+
+def _face_2d(P: np.ndarray) -> np.ndarray:
+    """``(4, 2)`` a planar quad ``P (4, 3)`` in its own plane: vertex 0 at the origin,
+    edge 0 along +x, counter-clockwise where ``P`` is seen from its normal's tip
+    (the bottom and the top of a mold, both counter-clockwise from +z)."""
+    u = P[1] - P[0]
+    u /= np.linalg.norm(u)
+    n = np.cross(P[2] - P[0], P[3] - P[1])
+    n /= np.linalg.norm(n)
+    if n[2] < 0:
+        n = -n
+    v = np.cross(n, u)
+    rel = P - P[0]
+    return np.column_stack([rel @ u, rel @ v])
+
+
+def _mirrors(manifest: dict) -> dict[str, tuple[str, float]]:
+    """``{mold id: (its mirror image's id, error m)}`` both ways."""
+    clusters = manifest["clusters"]
+    M = np.array([c["mold_vertices"] for c in clusters], float)
+    tol_m = 1e-3 * float(manifest["tolerances_used"]["congruence_mm"])
+    out = {}
+    for i, j, err in mirror_pairs(M, tol_m):
+        out.setdefault(clusters[i]["id"], (clusters[j]["id"], err))
+        out.setdefault(clusters[j]["id"], (clusters[i]["id"], err))
+    return out
+
+
+def _draw_mold(msp, c: dict, M: np.ndarray, d: MoldDimensions, i: int, mirror) -> None:
+    """One mold's views into the modelspace ``msp`` (mm), ``d`` the dimensions of all."""
+    size = float(np.ptp(M[:, :2], axis=0).max()) * MM
+    h = max(size / 60.0, 5.0)  # text and arrow height, mm
+    style = {
+        "dimtxt": h,
+        "dimasz": h,
+        "dimexe": h / 2,
+        "dimexo": h / 2,
+        "dimgap": h / 3,
+        "dimdec": 2,
+        "dimadec": 2,
+    }
+    gap = size * 0.35
+
+    def quad(P2, layer, origin, labels=True):
+        P2 = np.asarray(P2) * MM + origin
+        msp.add_lwpolyline([tuple(p) for p in P2], close=True, dxfattribs={"layer": layer})
+        return P2
+
+    def dims(P2, with_diagonals=True, with_angles=True):
+        ctr = P2.mean(axis=0)
+        for j in range(4):
+            p, q = P2[j], P2[(j + 1) % 4]
+            # the dimension line outside the face: its side of the edge away from the centre
+            side = np.cross(np.r_[q - p, 0], [0, 0, 1])[:2]
+            out = np.sign(np.dot(side, p - ctr)) or 1.0
+            msp.add_aligned_dim(
+                p1=tuple(p),
+                p2=tuple(q),
+                distance=out * 2.5 * h,
+                override=style,
+                dxfattribs={"layer": "DIMENSIONS"},
+            ).render()
+        if with_diagonals:
+            for a, b in ((0, 2), (1, 3)):
+                msp.add_aligned_dim(
+                    p1=tuple(P2[a]),
+                    p2=tuple(P2[b]),
+                    distance=0.0,
+                    override=style,
+                    dxfattribs={"layer": "DIMENSIONS"},
+                ).render()
+        if with_angles:
+            for j in range(4):
+                c0, p, q = P2[j], P2[(j + 1) % 4], P2[j - 1]
+                bisector = (p - c0) / np.linalg.norm(p - c0) + (q - c0) / np.linalg.norm(q - c0)
+                base = c0 + 4 * h * bisector / max(np.linalg.norm(bisector), 1e-12)
+                msp.add_angular_dim_3p(
+                    base=tuple(base),
+                    center=tuple(c0),
+                    p1=tuple(p),
+                    p2=tuple(q),
+                    override=style,
+                    dxfattribs={"layer": "DIMENSIONS"},
+                ).render()
+
+    B2 = _face_2d(M[:4])
+    T2 = _face_2d(M[4:])
+    x0 = 0.0
+    Pb = quad(B2, "BOTTOM", np.array([x0, 0.0]))
+    dims(Pb)
+    text = msp.add_text
+    text("bottom face (true shape)", height=h, dxfattribs={"layer": "TEXT"}).set_placement(
+        (x0, -6 * h)
+    )
+    x0 += float(np.ptp(Pb[:, 0])) + gap
+    Pt = quad(T2, "TOP", np.array([x0 - T2[:, 0].min() * MM, 0.0]))
+    dims(Pt)
+    text("top face (true shape)", height=h, dxfattribs={"layer": "TEXT"}).set_placement(
+        (x0, -6 * h)
+    )
+    x0 += float(np.ptp(Pt[:, 0])) + gap
+    for j in range(4):
+        S = d.templates_m[i, j]
+        Ps = quad(S, "SIDES", np.array([x0 - S[:, 0].min() * MM, 0.0]))
+        dims(Ps, with_diagonals=False, with_angles=True)
+        text(
+            f"side {j}: bevel {d.bevels_deg[i, j]:.2f} deg", height=h, dxfattribs={"layer": "TEXT"}
+        ).set_placement((x0, -6 * h))
+        x0 += float(np.ptp(Ps[:, 0])) + gap
+    title = (
+        f"mold {c['id']}: cast {c['count']} ({' '.join(c['members'][:12])}"
+        f"{' ...' if len(c['members']) > 12 else ''}); millimetres and degrees"
+    )
+    if mirror is not None:
+        title += f"; mirror image of {mirror[0]} (within {mirror[1] * MM:.3f} mm)"
+    text(title, height=1.5 * h, dxfattribs={"layer": "TEXT"}).set_placement(
+        (0.0, float(max(Pb[:, 1].max(), Pt[:, 1].max())) + 6 * h)
+    )
+
+
+def write_drawings(folder: str | Path, manifest: dict, progress=None) -> dict:
+    """``drawings/`` of a package into ``folder``; returns ``{file: bytes}``."""
+    import ezdxf
+
+    from ..core.progress import call
+
+    folder = Path(folder)
+    out = folder / "drawings"
+    out.mkdir(exist_ok=True)
+    clusters = manifest["clusters"]
+    M = np.array([c["mold_vertices"] for c in clusters], float)
+    d = mold_dimensions(M)
+    mirrors = _mirrors(manifest)
+    call(progress, f"drawings: {len(clusters)} molds")
+    for i, c in enumerate(clusters):
+        doc = ezdxf.new("R2010", setup=True)
+        doc.units = ezdxf.units.MM
+        for name, colour in (
+            ("BOTTOM", 7),
+            ("TOP", 5),
+            ("SIDES", 3),
+            ("DIMENSIONS", 1),
+            ("TEXT", 7),
+        ):
+            doc.layers.add(name, color=colour)
+        _draw_mold(doc.modelspace(), c, M[i], d, i, mirrors.get(c["id"]))
+        doc.saveas(out / f"{c['id']}.dxf")
+    write_dimension_table(out / "molds.csv", manifest, d, mirrors)
+    _sheet(out / "molds.pdf", manifest, d)
+    return {
+        str(p.relative_to(folder)): p.stat().st_size for p in sorted(out.iterdir()) if p.is_file()
+    }
+
+
+TABLE_COLUMNS = (
+    ["mold", "count"]
+    + [f"bottom_edge_{j}_mm" for j in range(4)]
+    + [f"top_edge_{j}_mm" for j in range(4)]
+    + ["bottom_diagonal_02_mm", "bottom_diagonal_13_mm", "top_diagonal_02_mm", "top_diagonal_13_mm"]
+    + [f"bottom_angle_{j}_deg" for j in range(4)]
+    + [f"top_angle_{j}_deg" for j in range(4)]
+    + [f"bevel_{j}_deg" for j in range(4)]
+    + ["height_mm", "mirror_of"]
+)
+
+
+def write_dimension_table(path: Path, manifest: dict, d: MoldDimensions, mirrors: dict) -> None:
+    """``molds.csv``: one row per mold, :data:`TABLE_COLUMNS` (mm to 0.01, degrees to 0.01)."""
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(TABLE_COLUMNS)
+        for i, c in enumerate(manifest["clusters"]):
+            mm = lambda a: [f"{v * MM:.2f}" for v in a]  # noqa: E731
+            deg = lambda a: [f"{v:.2f}" for v in a]  # noqa: E731
+            w.writerow(
+                [c["id"], c["count"]]
+                + mm(d.bottom_edges_m[i])
+                + mm(d.top_edges_m[i])
+                + mm(d.bottom_diagonals_m[i])
+                + mm(d.top_diagonals_m[i])
+                + deg(d.bottom_angles_deg[i])
+                + deg(d.top_angles_deg[i])
+                + deg(d.bevels_deg[i])
+                + [f"{d.height_m[i] * MM:.2f}", mirrors.get(c["id"], ("",))[0]]
+            )
+
+
+def _sheet(path: Path, manifest: dict, d: MoldDimensions, per_page: int = 12) -> None:
+    """``molds.pdf``: every mold's bottom (solid) and top (dashed) outline in plan,
+    its id, count and bottom edge lengths, twelve to a page."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_pdf import PdfPages
+
+    clusters = manifest["clusters"]
+    with PdfPages(path) as pdf:
+        for start in range(0, len(clusters), per_page):
+            fig, axes = plt.subplots(3, 4, figsize=(11.69, 8.27))
+            for ax in axes.ravel():
+                ax.set_axis_off()
+            shown = range(start, min(start + per_page, len(clusters)))
+            for ax, i in zip(axes.ravel(), shown, strict=False):
+                c = clusters[i]
+                M = np.asarray(c["mold_vertices"]) * MM
+                for P, style in ((M[:4], "-"), (M[4:], "--")):
+                    Q = np.vstack([P, P[:1]])
+                    ax.plot(Q[:, 0], Q[:, 1], style, color="k", lw=0.8)
+                for j in range(4):
+                    p, q = M[j], M[(j + 1) % 4]
+                    m = 0.5 * (p + q)
+                    ax.annotate(
+                        f"{d.bottom_edges_m[i, j] * MM:.1f}", m[:2], fontsize=6, ha="center"
+                    )
+                ax.set_title(f"{c['id']} x {c['count']}", fontsize=9)
+                ax.set_aspect("equal")
+            fig.suptitle(
+                f"{manifest['case']}: {len(clusters)} molds (bottom solid, top dashed; bottom edges mm); "
+                "drawings/Mxx.dxf has every dimension",
+                fontsize=9,
+            )
+            pdf.savefig(fig)
+            plt.close(fig)

@@ -1,0 +1,96 @@
+"""Shop drawings read back with ezdxf, every dimension against the mold solid of
+``molds/Mxx.step`` read by OCCT."""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import re
+
+import ezdxf
+import numpy as np
+
+from fabshell.cad.read import read_step_solids
+
+
+def _face_figures(faces):
+    """Every distance between two vertices of one face (edges and diagonals), mm, and
+    every angle at a vertex of a face between two of its others, degrees."""
+    lengths, angles = [], []
+    for _, _, P in faces:
+        for a, b in itertools.combinations(range(len(P)), 2):
+            lengths.append(np.linalg.norm(P[a] - P[b]))
+        for c in range(len(P)):
+            others = [i for i in range(len(P)) if i != c]
+            for a, b in itertools.combinations(others, 2):
+                u, v = P[a] - P[c], P[b] - P[c]
+                cos = u @ v / np.linalg.norm(u) / np.linalg.norm(v)
+                angles.append(np.degrees(np.arccos(np.clip(cos, -1, 1))))
+    return np.array(lengths), np.array(angles)
+
+
+def test_every_dimension_of_every_mold_drawing_matches_its_solid(c2_48_package):
+    _, out, m = c2_48_package
+    for c in m["clusters"]:
+        assert m["files"][f"drawings/{c['id']}.dxf"] > 0
+        doc = ezdxf.readfile(out / "drawings" / f"{c['id']}.dxf")
+        assert doc.units == ezdxf.units.MM
+        msp = doc.modelspace()
+        (solid,) = read_step_solids(out / c["mold_file"])
+        lengths, angles = _face_figures(solid.faces)
+        dims = list(msp.query("DIMENSION"))
+        linear = [d.get_measurement() for d in dims if d.dxf.dimtype & 7 in (0, 1)]
+        angular = [d.get_measurement() for d in dims if d.dxf.dimtype & 7 in (2, 5)]
+        # bottom and top: 4 edges and 2 diagonals each; four sides: 4 edges each
+        assert len(linear) == 2 * 6 + 4 * 4 and len(angular) == 6 * 4
+        for v in linear:
+            assert np.abs(lengths - v).min() <= 0.01, (c["id"], v)
+        for v in angular:
+            assert np.abs(angles - v).min() <= 0.01, (c["id"], v)
+        # the bevels written on the sides: the side faces' tilt from vertical (OCCT normals)
+        texts = " ".join(t.dxf.text for t in msp.query("TEXT"))
+        written = sorted(float(x) for x in re.findall(r"bevel (-?[\d.]+) deg", texts))
+        sides = [n for n, _, _ in solid.faces if abs(n[2]) < 0.99]
+        measured = sorted(np.degrees(np.arcsin(-n[2])) for n in sides)
+        assert np.allclose(written, measured, atol=0.01)
+        assert f"mold {c['id']}: cast {c['count']}" in texts
+        assert {e.dxf.layer for e in msp.query("LWPOLYLINE")} == {"BOTTOM", "TOP", "SIDES"}
+
+
+def test_dimension_table_and_mirror_pairs(c2_48_package):
+    _, out, m = c2_48_package
+    rows = {r["mold"]: r for r in csv.DictReader(open(out / "drawings" / "molds.csv"))}
+    assert list(rows) == [c["id"] for c in m["clusters"]]
+    solids = {c["id"]: read_step_solids(out / c["mold_file"])[0] for c in m["clusters"]}
+    for c in m["clusters"]:
+        r = rows[c["id"]]
+        lengths, _ = _face_figures(solids[c["id"]].faces)
+        for key in [k for k in r if k.endswith("_mm") and k != "height_mm"]:
+            assert np.abs(lengths - float(r[key])).min() <= 0.006, (c["id"], key)
+    # a flagged pair: the one reflected fits the other (best rigid fit of the vertices,
+    # over every correspondence) within the congruence tolerance
+    tol = m["tolerances_used"]["congruence_mm"]
+
+    def mirror_error(a, b):
+        A = solids[a].vertices_mm * np.array([1.0, -1.0, 1.0])
+        B = solids[b].vertices_mm
+        best = np.inf
+        for perm in itertools.permutations(range(8)):
+            if best <= tol:
+                break
+            P = A[list(perm)]
+            if abs(np.linalg.norm(P[0] - P[1]) - np.linalg.norm(B[0] - B[1])) > tol:
+                continue
+            ca, cb = P.mean(0), B.mean(0)
+            U, _, Vt = np.linalg.svd((P - ca).T @ (B - cb))
+            R = Vt.T @ np.diag([1, 1, np.sign(np.linalg.det(Vt.T @ U.T))]) @ U.T
+            best = min(best, np.linalg.norm((P - ca) @ R.T + cb - B, axis=1).max())
+        return best
+
+    flagged = {(a, r["mirror_of"]) for a, r in rows.items() if r["mirror_of"]}
+    assert flagged, "c2-48 has a pair of mirror-image molds"
+    for a, b in flagged:
+        assert (b, a) in flagged and mirror_error(a, b) <= tol
+    summary = (out / "report" / "summary.md").read_text()
+    assert "## Mold dimensions" in summary and "Mirror-image pairs (1" in summary
+    assert (out / "drawings" / "molds.pdf").read_bytes()[:5] == b"%PDF-"
