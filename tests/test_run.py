@@ -176,8 +176,9 @@ def test_importing_the_pipeline_loads_neither_occt_nor_nlopt():
 
 
 def test_the_search_keeps_the_joints_as_constraints(tmp_path):
-    """With the widest joint allowed 0.1 mm (c2-48's default answer, k = 9, opens
-    0.28 mm), the search reports a k only if its package meets it: the joints
+    """With the widest joint allowed 0.005 mm (c2-48's default answer, k = 9, opens
+    0.05 mm with its minimax bevels, and k = 9 still meets 0.02 mm), the search
+    reports a k only if its package meets it: the joints
     re-measured from the manifest's element vertices (not from its figures) are
     never wider than 0.1 mm, nor negative, and the search went past no merge
     that opened them wider."""
@@ -190,7 +191,7 @@ def test_the_search_keeps_the_joints_as_constraints(tmp_path):
 
     out = tmp_path / "narrow"
     code = main(
-        ["run", "c2-48", "--out", str(out), "--quiet", "--tol-joint-open-mm", "0.1", "--no-brep"]
+        ["run", "c2-48", "--out", str(out), "--quiet", "--tol-joint-open-mm", "0.005", "--no-brep"]
     )
     m = json.loads((out / "manifest.json").read_text())
     assert code == 0 and m["feasible"] and m["k"] > 9
@@ -200,6 +201,6 @@ def test_the_search_keeps_the_joints_as_constraints(tmp_path):
         np.array(m["optimized_mesh"]["vertices"]), np.array(m["optimized_mesh"]["faces"])
     )
     J = contact_joints(V, contacts(mesh))
-    assert np.nanmax(J.gap_max_m) <= 0.1e-3 + 1e-9
+    assert np.nanmax(J.gap_max_m) <= 0.005e-3 + 1e-9
     assert np.nanmin(J.gap_min_m) >= -1e-6
-    assert m["metrics"]["joints_open"]["value"] <= 0.1
+    assert m["metrics"]["joints_open"]["value"] <= 0.005

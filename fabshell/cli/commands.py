@@ -73,8 +73,8 @@ def cmd_run(args) -> int:
     from ..pipeline import run_shell
 
     cfg = _config(args)
+    params = run_parameters(args, cfg)  # a bad value in the design file first, by name
     shell = _shell_input(args, cfg)
-    params = run_parameters(args, cfg)
     ff = _formfind_options(args, shell, cfg)
     out_cfg = cfg.get("output", {})
     out = Path(_pick(args.out, cfg, "output", "out", None) or Path("exports") / shell.name)

@@ -22,10 +22,9 @@ G = 9.81
 
 
 def _bom_weight_n(package) -> float:
-    """Total weight (N) from bom.csv, read as a spreadsheet would."""
+    """Total weight (N) from bom.csv, read as a spreadsheet would: the column's sum."""
     with open(package / "bom.csv", newline="") as fh:
-        rows = {r["mold"]: r for r in csv.DictReader(fh)}
-    return float(rows["total"]["total_mass_kg"]) * G
+        return sum(float(r["total_mass_kg"]) for r in csv.DictReader(fh)) * G
 
 
 @pytest.mark.parametrize("cell", ["C3D20R", "C3D8", "C3D10"])
