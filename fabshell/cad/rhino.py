@@ -4,8 +4,7 @@ What it holds, one layer each (sublayers ``parent::child``):
 
 * ``elements::Mxx``: every element as a closed polysurface (six planar faces)
   named ``E0001`` ..., on its mold's layer, in the mold's colour (the colours
-  of ``assembly.step`` and the reports); user text ``mold``, ``flipped``,
-  ``volume_m3``;
+  of ``assembly.step`` and the reports); user text ``mold``, ``flipped``;
 * ``molds::Mxx``: each mold's master solid in its own frame (as in
   ``molds/Mxx.step``: bottom on XY, centroid at the origin), laid out in a row
   beside the shell (user text ``offset_mm``: where its frame's origin is
@@ -43,7 +42,6 @@ MM = 1000.0
 # OpenNURBS' ON_UNSET_VALUE, as rhino3dm writes it into an unset edge tolerance
 _UNSET = struct.pack("<d", -1.23432101234321e308)
 _ZERO = struct.pack("<d", 0.0)
-_SIDES_LAYER = {"support": "supports", "free": "free edges"}
 
 
 def _rhino():
@@ -166,32 +164,30 @@ def write_3dm(path: str | Path, manifest: dict, progress=None) -> int:
 
     elements = manifest["elements"]
     call(progress, f"writing assembly.3dm: {len(elements)} elements")
-    tops = []
-    sides_of = {}
-    for e in elements:
-        V = np.vstack([e["bottom"], e["top"]]) * MM
-        sides_of[e["id"]] = V
-        b = brep_of_hexahedron(V, e["id"])
+    V = np.array([np.vstack([e["bottom"], e["top"]]) for e in elements]) * MM  # (N, 8, 3)
+    index = {e["id"]: i for i, e in enumerate(elements)}
+    for e, Ve in zip(elements, V, strict=True):
         f.Objects.AddBrep(
-            b,
+            brep_of_hexahedron(Ve, e["id"]),
             attributes(
                 e["id"], el_layer[e["cluster"]], mold=e["cluster"], flipped=e.get("flipped", False)
             ),
         )
-        tops.append(V[4:].mean(axis=0))
+        top = Ve[4:].mean(axis=0)
+        f.Objects.AddTextDot(
+            e["id"], r3.Point3d(*map(float, top)), attributes(e["id"], label_layer)
+        )
         for j, kind in enumerate(e.get("sides", [])):
             if kind in side_layer:
-                p, q = V[j], V[(j + 1) % 4]
+                p, q = Ve[j], Ve[(j + 1) % 4]
                 f.Objects.AddLine(
                     r3.Point3d(*map(float, p)),
                     r3.Point3d(*map(float, q)),
                     attributes(f"{e['id']}:{j}", side_layer[kind], side=kind),
                 )
-    for e, c in zip(elements, tops, strict=True):
-        f.Objects.AddTextDot(e["id"], r3.Point3d(*map(float, c)), attributes(e["id"], label_layer))
 
     # the masters in a row below the shell in plan, a mold's width apart
-    lo = np.min([np.min(V[:, :2], axis=0) for V in sides_of.values()], axis=0)
+    lo = V[..., :2].reshape(-1, 2).min(axis=0)
     masters = [np.asarray(c["mold_vertices"], float) * MM for c in clusters]
     width = max(float(np.ptp(M[:, 0])) for M in masters)
     depth = max(float(np.ptp(M[:, 1])) for M in masters)
@@ -208,22 +204,19 @@ def write_3dm(path: str | Path, manifest: dict, progress=None) -> int:
             ),
         )
 
-    ds = manifest.get("design_surface")
-    if ds is not None and ds.get("kind", "height_field") and "coefficients" in ds:
-        f.Objects.AddSurface(_nurbs_surface(ds), attributes("design surface", surf_layer))
-        for i, c in enumerate(ds.get("boundary_curves", [])):
-            f.Objects.AddCurve(
-                _nurbs_curve(c),
-                attributes(
-                    f"boundary {i + 1}", surf_layer, supported=bool(c.get("supported", False))
-                ),
-            )
+    ds = manifest["design_surface"]
+    f.Objects.AddSurface(_nurbs_surface(ds), attributes("design surface", surf_layer))
+    for i, c in enumerate(ds["boundary_curves"]):
+        f.Objects.AddCurve(
+            _nurbs_curve(c),
+            attributes(f"boundary {i + 1}", surf_layer, supported=bool(c["supported"])),
+        )
 
     from ..elements.joints import side_faces
 
-    per_contact = (manifest.get("joints") or {}).get("per_contact", [])
-    for pc in per_contact:
-        S = side_faces(sides_of[pc["a"]][None])[0, int(pc["side_a"])]
+    S_all = side_faces(V)  # (N, 4, 4, 3)
+    for pc in (manifest.get("joints") or {}).get("per_contact", []):
+        S = S_all[index[pc["a"]], int(pc["side_a"])]
         pts = [r3.Point3d(*map(float, p)) for p in np.vstack([S, S[:1]])]
         text = {
             k: f"{pc[k]:.4f}"
@@ -265,4 +258,4 @@ def read_3dm_solids(path: str | Path) -> tuple[str, list[dict]]:
                 "vertices_mm": P.reshape(-1, 3),
             }
         )
-    return str(f.Settings.ModelUnitSystem).rsplit(".", 1)[-1], out
+    return f.Settings.ModelUnitSystem.name, out

@@ -112,7 +112,4 @@ def with_budget(progress, t0: float, budget_s: float, attempts=None, read=lambda
             message = f"k search [{clock}]: {rest}"
         progress(message)
 
-    for name in ("done", "text", "log"):  # a Progress keeps its other faces
-        if hasattr(progress, name):
-            setattr(say, name, getattr(progress, name))
     return say

@@ -40,6 +40,8 @@ class MoldDimensions:
     bevels_deg: np.ndarray  # (k, 4) of side j
     height_m: np.ndarray  # (k,) the top's largest height above the bottom
     templates_m: np.ndarray  # (k, 4, 4, 2): side j flat, (b_j, b_j+1, t_j+1, t_j)
+    bottom_shape_m: np.ndarray  # (k, 4, 2): the bottom in true shape (vertex 0 at 0, edge 0 on +x)
+    top_shape_m: np.ndarray  # (k, 4, 2): the top in true shape, the same way
 
 
 def _corner_angles(P: np.ndarray) -> np.ndarray:
@@ -48,6 +50,19 @@ def _corner_angles(P: np.ndarray) -> np.ndarray:
     b = np.roll(P, -1, axis=1) - P
     cos = np.einsum("kjc,kjc->kj", a, b) / (np.linalg.norm(a, axis=2) * np.linalg.norm(b, axis=2))
     return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def _true_shapes(P: np.ndarray) -> np.ndarray:
+    """``(k, 4, 2)`` the planar quads ``P (k, 4, 3)`` in their own planes: vertex 0 at
+    the origin, edge 0 along +x, counter-clockwise as seen from above (+z)."""
+    u = P[:, 1] - P[:, 0]
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    n = cross(P[:, 2] - P[:, 0], P[:, 3] - P[:, 1])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    n *= np.where(n[:, 2:] < 0, -1.0, 1.0)
+    v = cross(n, u)
+    rel = P - P[:, :1]
+    return np.stack([np.einsum("kpc,kc->kp", rel, u), np.einsum("kpc,kc->kp", rel, v)], axis=2)
 
 
 def mold_dimensions(M: np.ndarray) -> MoldDimensions:
@@ -88,6 +103,8 @@ def mold_dimensions(M: np.ndarray) -> MoldDimensions:
         bevel,
         T[..., 2].max(axis=1) - B[..., 2].min(axis=1),
         templates,
+        _true_shapes(B),
+        _true_shapes(T),
     )
 
 

@@ -25,22 +25,7 @@ from ..elements.mold_dimensions import MoldDimensions, mirror_pairs, mold_dimens
 MM = 1000.0
 
 
-def _face_2d(P: np.ndarray) -> np.ndarray:
-    """``(4, 2)`` a planar quad ``P (4, 3)`` in its own plane: vertex 0 at the origin,
-    edge 0 along +x, counter-clockwise where ``P`` is seen from its normal's tip
-    (the bottom and the top of a mold, both counter-clockwise from +z)."""
-    u = P[1] - P[0]
-    u /= np.linalg.norm(u)
-    n = np.cross(P[2] - P[0], P[3] - P[1])
-    n /= np.linalg.norm(n)
-    if n[2] < 0:
-        n = -n
-    v = np.cross(n, u)
-    rel = P - P[0]
-    return np.column_stack([rel @ u, rel @ v])
-
-
-def _mirrors(manifest: dict) -> dict[str, tuple[str, float]]:
+def mirror_images(manifest: dict) -> dict[str, tuple[str, float]]:
     """``{mold id: (its mirror image's id, error m)}`` both ways."""
     clusters = manifest["clusters"]
     M = np.array([c["mold_vertices"] for c in clusters], float)
@@ -67,7 +52,7 @@ def _draw_mold(msp, c: dict, M: np.ndarray, d: MoldDimensions, i: int, mirror) -
     }
     gap = size * 0.35
 
-    def quad(P2, layer, origin, labels=True):
+    def quad(P2, layer, origin):
         P2 = np.asarray(P2) * MM + origin
         msp.add_lwpolyline([tuple(p) for p in P2], close=True, dxfattribs={"layer": layer})
         return P2
@@ -109,8 +94,7 @@ def _draw_mold(msp, c: dict, M: np.ndarray, d: MoldDimensions, i: int, mirror) -
                     dxfattribs={"layer": "DIMENSIONS"},
                 ).render()
 
-    B2 = _face_2d(M[:4])
-    T2 = _face_2d(M[4:])
+    B2, T2 = d.bottom_shape_m[i], d.top_shape_m[i]
     x0 = 0.0
     Pb = quad(B2, "BOTTOM", np.array([x0, 0.0]))
     dims(Pb)
@@ -156,7 +140,7 @@ def write_drawings(folder: str | Path, manifest: dict, progress=None) -> dict:
     clusters = manifest["clusters"]
     M = np.array([c["mold_vertices"] for c in clusters], float)
     d = mold_dimensions(M)
-    mirrors = _mirrors(manifest)
+    mirrors = mirror_images(manifest)
     call(progress, f"drawings: {len(clusters)} molds")
     for i, c in enumerate(clusters):
         doc = ezdxf.new("R2010", setup=True)

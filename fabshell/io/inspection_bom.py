@@ -16,7 +16,7 @@ def _check_bom(
     from .bom import read_bom
 
     rows = read_bom(folder / "bom.csv")
-    all_rows = dict(rows)
+    counted = sum(int(r["count"]) for r in rows.values() if r["count"].isdigit())
     density = float(man["parameters"]["density_kg_m3"])
     problems: list[str] = []
 
@@ -46,7 +46,6 @@ def _check_bom(
         ):
             if not close(r[column], value, decimals):
                 problems.append(f"{c['id']}: {column} {r[column]}, measured {value:.{decimals}f}")
-    counted = sum(int(r["count"]) for r in all_rows.values() if r["count"].isdigit())
     if counted != len(man["elements"]):
         problems.append(f"the rows count {counted} elements, the shell has {len(man['elements'])}")
     problems += [f"{m}: not a mold of the manifest" for m in rows]

@@ -55,7 +55,7 @@ def read_3dm_mesh(path: str | os.PathLike) -> ObjMesh:
     f = r3.File3dm.Read(str(path))
     if f is None:
         raise InputError(f"{path}: not a Rhino .3dm file that rhino3dm can read")
-    units = str(f.Settings.ModelUnitSystem).rsplit(".", 1)[-1]
+    units = f.Settings.ModelUnitSystem.name
     if units in ("None", "Unset"):
         scale = 1.0  # a model without units: metres, as fabshell's own files
     elif units in UNIT_METRES:
@@ -71,7 +71,7 @@ def read_3dm_mesh(path: str | os.PathLike) -> ObjMesh:
     for oi, o in enumerate(f.Objects):
         g = o.Geometry
         if not isinstance(g, r3.Mesh):
-            kind = str(g.ObjectType).rsplit(".", 1)[-1]
+            kind = g.ObjectType.name
             others[_KINDS.get(kind, kind)] += 1
             continue
         label = o.Attributes.Name or f"object {oi + 1}"

@@ -449,11 +449,11 @@ def write_report(folder: str | Path, man: dict | None = None) -> list[Path]:
 def _mold_dimension_lines(man: dict) -> list[str]:
     """The molds' dimensions (as ``drawings/molds.csv``) and their mirror pairs."""
     from ..elements.mold_dimensions import mold_dimensions
-    from .drawings import _mirrors
+    from .drawings import mirror_images
 
     M = np.array([c["mold_vertices"] for c in man["clusters"]], float)
     d = mold_dimensions(M)
-    mirrors = _mirrors(man)
+    mirrors = mirror_images(man)
     pairs = sorted({tuple(sorted((a, b))) for a, (b, _) in mirrors.items()})
     lines = [
         "## Mold dimensions",

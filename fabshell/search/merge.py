@@ -23,7 +23,7 @@ import numpy as np
 
 from ..core.assignment import Assignment
 from ..core.mesh import QuadMesh
-from ..core.progress import call
+from ..core.progress import call, with_budget
 from ..elements.metrics import Metrics, VertexMetrics
 from ..errors import InputError, format_ids
 from ..optim import (
@@ -208,18 +208,7 @@ class MergeSearch(CandidateOrder, Attempts, FinalPass, Paths, Conclusion):
         return SearchState(lab, perm, self.mesh.vertices.copy(), bevels)
 
     def run(self, max_seconds: float | None = None, start: WarmStart | None = None) -> SearchResult:
-        from ..core.progress import with_budget
-
-        plain = self.progress
-        budget = self.params.max_seconds if max_seconds is None else max_seconds
-        self.attempts_read = 0
-        self.progress = with_budget(
-            plain,
-            time.perf_counter(),
-            budget,
-            int(self.params.max_attempts) or None,
-            lambda: self.attempts_read,
-        )
+        plain = self.progress  # _run adds the budget to its lines
         try:
             return self._run(max_seconds, start)
         finally:
@@ -243,6 +232,9 @@ class MergeSearch(CandidateOrder, Attempts, FinalPass, Paths, Conclusion):
         t_start = self.t0 = time.perf_counter()
         self.deadline = Stop(t_start + budget, max_attempts)
         self.attempts_read = 0
+        self.progress = with_budget(
+            self.progress, t_start, budget, max_attempts, lambda: self.attempts_read
+        )
         st = self.initial_state()
         t = time.perf_counter()
         a0 = self.evaluator.assignment(st.orbit_label, st.orbit_perm)
