@@ -156,7 +156,7 @@ def write_3dm(path: str | Path, manifest: dict, progress=None) -> int:
     mold_layer = {c["id"]: layer(c["id"], colours[i], mold_root) for i, c in enumerate(clusters)}
     surf_layer = layer("design surface", (160, 160, 160, 255))
     side_layer = {
-        "support": layer("supports", (200, 30, 30, 255)),
+        "supported": layer("supports", (200, 30, 30, 255)),
         "free": layer("free edges", (30, 90, 200, 255)),
     }
     contact_layer = layer("contacts", (40, 160, 60, 255))

@@ -57,8 +57,9 @@ def test_3dm_holds_every_element_mold_and_the_design_surface(c2_48_package):
     assert ConvexHull(P).volume * 1e-9 == pytest.approx(occ, rel=1e-9)
     # supports and free edges apart, each an element's side; contacts with their joints
     sides = [(e["id"], j, s) for e in m["elements"] for j, s in enumerate(e["sides"])]
-    for kind, layer in (("support", "supports"), ("free", "free edges")):
+    for kind, layer in (("supported", "supports"), ("free", "free edges")):
         want = sorted(f"{i}:{j}" for i, j, s in sides if s == kind)
+        assert want, f"c2-48 has {kind} sides"
         assert sorted(o.Attributes.Name for o in by_layer.get(layer, [])) == want
     contacts = by_layer["contacts"]
     assert len(contacts) == len(m["joints"]["per_contact"])
