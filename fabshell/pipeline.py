@@ -211,9 +211,14 @@ def run_shell(
     x, bevels, polish = _polish(search, result, params, progress)
     timings["polish"] = time.perf_counter() - t
     t = time.perf_counter()
-    optimized, ms, metrics, joints, setbacks = _final_measure(
+    final = _final_measure(
         planar, x, result.assignment, bevels, params, search, design, occ, progress
     )
+    if result.feasible and not _package_meets(final, params):
+        result, polish, final = _step_back(
+            search, result, polish, final, planar, params, design, occ, progress
+        )
+    optimized, ms, metrics, joints, setbacks = final
     timings["measure"] = time.perf_counter() - t
     overlap = joints is not None and joints.overlapping(params.tol_overlap_um * 1e-6)
     if not result.feasible and metrics.feasible and not overlap:
@@ -400,6 +405,43 @@ def _polish(
     if dev is not None:
         polish["minimax_facing_rad"] = dev
     return x, bevels, polish
+
+
+def _package_meets(final: tuple, params) -> bool:
+    """Whether a :func:`_final_measure` result meets every tolerance, the elements'
+    interpenetration included."""
+    _, _, metrics, joints, _ = final
+    overlap = joints is not None and joints.overlapping(params.tol_overlap_um * 1e-6)
+    return bool(metrics.feasible and not overlap)
+
+
+def _step_back(search, result, polish, final, planar, params, design, occ, progress):
+    """The search's answer met every tolerance as the search measures (its joints'
+    setbacks estimated, NumPy distances), its package does not (the setbacks
+    built, OCCT distances; c2-768 at 5,500 attempts: widest joint 9.99 mm
+    estimated, 10.07 mm built, tolerance 10): step back to the newest earlier
+    state the search kept whose package meets them all
+    (:attr:`~fabshell.search.SearchResult.earlier`).  Returns ``(result, polish,
+    final measure)``: the first that meets them, else the answer's as it was."""
+    missed = ", ".join(final[2].failing()) or "joints_overlap"
+    for st in result.earlier:
+        a = search.evaluator.assignment(st.orbit_label, st.orbit_perm)
+        metrics, ms = search.evaluator.measure(st.x, a, st.slot_bevels, chord=True)
+        back = replace(result, state=st, assignment=a, molds=ms, metrics=metrics)
+        x, bevels, polish_back = _polish(search, back, params, progress)
+        measured = _final_measure(planar, x, a, bevels, params, search, design, occ, progress)
+        if _package_meets(measured, params):
+            call(progress, f"k search: k = {result.k} misses {missed} on its package; k = {st.k}")
+            est = (
+                f"k = {st.k}, stepped back from the search's k = {result.k}: the package of "
+                f"k = {result.k} misses {missed} measured on its final solids (after the "
+                "joints' setbacks, which the search estimates), the package of k = "
+                f"{st.k}, the last set of molds the search kept before it, meets every "
+                f"tolerance. The search: {result.established}"
+            )
+            extra = result.extra | {"stepped_back_from": {"k": result.k, "missed": missed}}
+            return replace(back, established=est, extra=extra), polish_back, measured
+    return result, polish, final
 
 
 def _final_measure(planar: QuadMesh, x, a, bevels, params, search, design, occ, progress=None):

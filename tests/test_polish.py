@@ -47,3 +47,43 @@ def test_the_polish_never_widens_the_joints(c2_48, objective):
         assert p["widest_joint_after_mm"] > 2 * before and not p["accepted"]
     m, _ = search.evaluator.measure(x, a, bevels)
     assert m.feasible
+
+
+def test_an_answer_whose_package_misses_steps_back_to_an_earlier_kept_state(c2_48):
+    """The search keeps its last states; when the answer's package (set-back solids,
+    OCCT distances) misses a tolerance, the pipeline gives the smallest earlier k
+    whose package meets them all.  Forced here with a joint tolerance just under
+    what the answer's package measures."""
+    from dataclasses import replace
+
+    from fabshell.cad.occ import OCCDesign
+    from fabshell.pipeline import _final_measure, _package_meets, _step_back
+
+    r, search, params = c2_48
+    res = r.search
+    assert res.earlier and [s.k for s in res.earlier] == sorted(s.k for s in res.earlier)
+    assert all(s.k > res.k for s in res.earlier)
+    strict = replace(params, tol_joint_open_mm=0.999 * r.metrics.joints_open_mm.value)
+    occ = OCCDesign(r.design)
+    x, bevels, polish = _polish(search, res, strict, None)
+    final = _final_measure(r.planar, x, res.assignment, bevels, strict, search, r.design, occ)
+    assert not _package_meets(final, strict) and final[2].failing() == ["joints_open"]
+    back, _, measured = _step_back(
+        search, res, polish, final, r.planar, strict, r.design, occ, None
+    )
+    # the newest earlier state (the smallest k above the answer's) meets them here
+    assert back.k == res.earlier[0].k > res.k
+    assert back.state is res.earlier[0] and back.assignment.k == back.k
+    assert _package_meets(measured, strict) and measured[2].feasible
+    assert measured[2].joints_open_mm.value <= strict.tol_joint_open_mm
+    assert back.extra["stepped_back_from"] == {"k": res.k, "missed": "joints_open"}
+    assert back.established.startswith(f"k = {back.k}, stepped back from the search's k = {res.k}")
+    # tighter: the newest fails too, the next (of c2-48's two, the exact orbits) is taken
+    assert len(res.earlier) == 2
+    tighter = replace(params, tol_joint_open_mm=1e-6)
+    final = _final_measure(r.planar, x, res.assignment, bevels, tighter, search, r.design, occ)
+    back, _, measured = _step_back(
+        search, res, polish, final, r.planar, tighter, r.design, occ, None
+    )
+    assert back.state is res.earlier[-1] and back.k == res.earlier[-1].k
+    assert measured[2].joints_open_mm.value <= 1e-6 and _package_meets(measured, tighter)

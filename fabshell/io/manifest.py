@@ -258,6 +258,8 @@ def build_manifest(r) -> dict:
         "k_established": r.search.established,
         "k_final_pass": r.search.extra.get("final_pass"),
         "k_search_paths": r.search.extra.get("paths"),
+        # the search's k whose package missed a tolerance, and what (None: not so)
+        "k_stepped_back_from": r.search.extra.get("stepped_back_from"),
         "feasible": bool(r.metrics.feasible and form_ok and joints_ok),
         "failing": list(
             dict.fromkeys(  # joints_open / joints_bearing: in both, once

@@ -149,4 +149,10 @@ class Conclusion:
             extra={"final_pass": final_pass}
             | ({"warm_start": self.warm_start} if self.warm_start else {})
             | ({"paths": paths} if len(paths) > 1 else {}),
+            earlier=tuple(
+                sorted(
+                    (s for s in reversed(self.kept_states) if s is not st and s.k > st.k),
+                    key=lambda s: s.k,
+                )
+            ),
         )

@@ -18,6 +18,7 @@ batch size, streak and reach.
 from __future__ import annotations
 
 import time
+from collections import deque
 
 import numpy as np
 
@@ -110,6 +111,10 @@ class MergeSearch(CandidateOrder, Attempts, FinalPass, Paths, Conclusion):
         # optimized attempts whose results this process has read (its own and its
         # workers'): what ``max_attempts`` counts
         self.attempts_read = 0
+        # the last states kept (newest last, any path): the answers the pipeline steps
+        # back to when the final state's package, measured on its set-back solids,
+        # misses a tolerance the search's estimate met (SearchResult.earlier)
+        self.kept_states: deque[SearchState] = deque(maxlen=self.tuning.kept_states)
         e = mesh.edges
         mid = 0.5 * (mesh.vertices[e[:, 0]] + mesh.vertices[e[:, 1]])
         self._chord_points = len(mid)
@@ -232,6 +237,7 @@ class MergeSearch(CandidateOrder, Attempts, FinalPass, Paths, Conclusion):
         t_start = self.t0 = time.perf_counter()
         self.deadline = Stop(t_start + budget, max_attempts)
         self.attempts_read = 0
+        self.kept_states.clear()
         self.progress = with_budget(
             self.progress, t_start, budget, max_attempts, lambda: self.attempts_read
         )
@@ -353,6 +359,8 @@ class MergeSearch(CandidateOrder, Attempts, FinalPass, Paths, Conclusion):
         streak = 0  # failed attempts since the last success
         out_of_time = False
         while True:
+            if not self.kept_states or self.kept_states[-1] is not st:
+                self.kept_states.append(st)
             if self.deadline.reached(self.attempts_read):
                 out_of_time = True
                 break

@@ -117,6 +117,11 @@ class SearchResult:
     n_orbits: int
     rounds: int
     extra: dict = field(default_factory=dict)
+    # earlier states the search kept, newest (smallest k) first, not the answer:
+    # what the pipeline steps back to when the answer's package misses a tolerance
+    # measured on its final solids (after the joints' setbacks, which the search
+    # estimates from its unset-back solids)
+    earlier: tuple[SearchState, ...] = ()
 
     @property
     def k(self) -> int:

@@ -50,3 +50,7 @@ class SearchTuning:
     # With a warm start that meets the tolerances, the share of the budget (time and
     # attempts) the search from the orbits gets before it goes on from the smaller.
     warm_start_share: float = 0.5
+    # The last states kept (any path) that the pipeline may step back to when the
+    # final state's package misses a tolerance on its set-back solids
+    # (SearchResult.earlier); each is the shell's vertices, (n, 3) floats.
+    kept_states: int = 8
