@@ -191,6 +191,45 @@ PARAMETERS: dict[str, Parameter] = {
         "--density",
         metavar="KG_M3",
     ),
+    "site_north_deg": Parameter(
+        0.0,
+        -360.0,
+        360.0,
+        "deg",
+        "where north points on the plan, degrees counterclockwise from the plan's +y axis "
+        "(0: +y is north and +x east); the setting-out coordinates and the marking plan's "
+        "north arrow follow it",
+        "--site-north",
+        metavar="DEG",
+    ),
+    "site_origin_e_m": Parameter(
+        0.0,
+        -1e7,
+        1e7,
+        "m",
+        "site easting of the plan's origin (x = y = z = 0) in the setting-out coordinates",
+        "--site-e",
+        metavar="M",
+    ),
+    "site_origin_n_m": Parameter(
+        0.0,
+        -1e7,
+        1e7,
+        "m",
+        "site northing of the plan's origin in the setting-out coordinates",
+        "--site-n",
+        metavar="M",
+    ),
+    "site_origin_h_m": Parameter(
+        0.0,
+        -1e5,
+        1e5,
+        "m",
+        "site level of the plan's origin (the ground the supports stand on, z = 0) in the "
+        "setting-out coordinates",
+        "--site-h",
+        metavar="M",
+    ),
     "max_seconds": Parameter(120.0, 1.0, 1e6, "s", "time budget of the k search", "--max-seconds"),
     "max_attempts": Parameter(
         0,
@@ -315,6 +354,10 @@ class RunParameters:
     w_approximation: float = PARAMETERS["w_approximation"].default
     w_facing: float = PARAMETERS["w_facing"].default
     density_kg_m3: float = PARAMETERS["density_kg_m3"].default
+    site_north_deg: float = PARAMETERS["site_north_deg"].default
+    site_origin_e_m: float = PARAMETERS["site_origin_e_m"].default
+    site_origin_n_m: float = PARAMETERS["site_origin_n_m"].default
+    site_origin_h_m: float = PARAMETERS["site_origin_h_m"].default
     max_seconds: float = PARAMETERS["max_seconds"].default
     max_attempts: int = PARAMETERS["max_attempts"].default
     workers: int = PARAMETERS["workers"].default

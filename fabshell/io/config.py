@@ -133,6 +133,7 @@ RUN_SECTIONS = {
         "w_facing",
     ],
     "bom": ["density_kg_m3"],
+    "site": ["site_north_deg", "site_origin_e_m", "site_origin_n_m", "site_origin_h_m"],
 }
 SECTIONS = ["input", "formfind", *RUN_SECTIONS, "output"]
 

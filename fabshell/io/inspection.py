@@ -190,6 +190,14 @@ def inspect_package(
         _check_bom(ins, folder, man, mold_volumes, vols)
     except InspectionError as exc:
         _failed(ins, "bom.csv against the solids", exc)
+    if "site/setting_out.csv" in man.get("files", {}):
+        # (a package written before the site's files has none, and no row)
+        from .inspection_site import _check_setting_out
+
+        try:
+            _check_setting_out(ins, folder, man, brep_vertices)
+        except (OSError, KeyError, ValueError) as exc:
+            _failed(ins, "site/setting_out.csv against the solids (site frame)", exc)
     if "assembly.3dm" in man.get("files", {}) or (folder / "assembly.3dm").exists():
         # (a package written before the Rhino file has none, and no row)
         from ..errors import ExportError

@@ -92,16 +92,19 @@ def summary_line(manifest: dict) -> str:
 def write_fabrication_files(folder: Path, manifest: dict, progress=None) -> dict:
     """The B-rep files (:func:`fabshell.cad.export.write_brep`), the Rhino file
     (:func:`fabshell.cad.rhino.write_3dm`), the shop drawings
-    (:func:`fabshell.io.drawings.write_drawings`) and ``bom.csv`` of a
+    (:func:`fabshell.io.drawings.write_drawings`), the site's files
+    (:func:`fabshell.io.marking_plan.write_site_files`) and ``bom.csv`` of a
     package into ``folder``; returns ``{file: bytes}``."""
     from ..cad.export import write_brep
     from ..cad.rhino import write_3dm
     from .bom import write_bom
     from .drawings import write_drawings
+    from .marking_plan import write_site_files
 
     files = write_brep(folder, manifest, progress=progress)
     files["assembly.3dm"] = write_3dm(folder / "assembly.3dm", manifest, progress)
     files.update(write_drawings(folder, manifest, progress))
+    files.update(write_site_files(folder, manifest, progress))
     write_bom(folder / "bom.csv", manifest, manifest["parameters"]["density_kg_m3"])
     files["bom.csv"] = (Path(folder) / "bom.csv").stat().st_size
     return dict(sorted(files.items()))

@@ -406,6 +406,7 @@ def summary_markdown(man: dict, images: list[str]) -> str:
         "(`bom.csv` has one row per mold and no total row, so that its columns sum).",
         "",
         *_mold_dimension_lines(man),
+        *site_lines(man),
         "## Time per stage",
         "",
         "| stage | seconds |",
@@ -427,6 +428,13 @@ def summary_markdown(man: dict, images: list[str]) -> str:
         "",
     ]
     return "\n".join(lines)
+
+
+def site_lines(man: dict) -> list[str]:
+    """The setting-out section, when the package has the site's files."""
+    from .marking_plan import summary_lines
+
+    return summary_lines(man) if "site/setting_out.csv" in man.get("files", {}) else []
 
 
 def write_report(folder: str | Path, man: dict | None = None) -> list[Path]:
