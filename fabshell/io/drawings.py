@@ -232,3 +232,45 @@ def _sheet(path: Path, manifest: dict, d: MoldDimensions, per_page: int = 12) ->
             )
             pdf.savefig(fig)
             plt.close(fig)
+
+
+def summary_lines(man: dict) -> list[str]:
+    """The molds' dimensions (as ``drawings/molds.csv``) and their mirror pairs: the
+    section of ``report/summary.md``."""
+    M = np.array([c["mold_vertices"] for c in man["clusters"]], float)
+    d = mold_dimensions(M)
+    mirrors = mirror_images(man)
+    pairs = sorted({tuple(sorted((a, b))) for a, (b, _) in mirrors.items()})
+    lines = [
+        "## Mold dimensions",
+        "",
+        "Bottom face edges 0-3 and diagonals (0-2, 1-3) in mm, side bevels in degrees "
+        "(from vertical, + leaning out); every dimension of the top and sides is in "
+        "`drawings/Mxx.dxf` and `drawings/molds.csv`.",
+        "",
+        "| mold | count | bottom edges mm | diagonals mm | bevels deg | mirror image of |",
+        "|---|---:|---|---|---|---|",
+    ]
+    for i, c in enumerate(man["clusters"]):
+        lines.append(
+            f"| {c['id']} | {c['count']} | "
+            + " / ".join(f"{v * 1e3:.1f}" for v in d.bottom_edges_m[i])
+            + " | "
+            + " / ".join(f"{v * 1e3:.1f}" for v in d.bottom_diagonals_m[i])
+            + " | "
+            + " / ".join(f"{v:.2f}" for v in d.bevels_deg[i])
+            + f" | {mirrors.get(c['id'], ('-',))[0]} |"
+        )
+    lines += [
+        "",
+        (
+            f"Mirror-image pairs ({len(pairs)}; within the congruence tolerance): "
+            + ", ".join(f"{a}/{b}" for a, b in pairs)
+            + ": two molds, but with the same templates turned over (a flat piece's mirror "
+            "image is that piece face down), so one set of template patterns serves both."
+            if pairs
+            else "No two molds are mirror images of each other."
+        ),
+        "",
+    ]
+    return lines

@@ -263,6 +263,9 @@ def binding_tolerance(man: dict) -> str:
 
 
 def summary_markdown(man: dict, images: list[str]) -> str:
+    from .drawings import summary_lines as mold_summary_lines
+    from .marking_plan import summary_lines as site_summary_lines
+
     m = man["metrics"]
     lines = [
         f"# {man['case']}: {man['k']} molds for {man['N']} elements",
@@ -405,8 +408,8 @@ def summary_markdown(man: dict, images: list[str]) -> str:
         f"{total_volume:.3f} m3, {total_mass / 1000:.1f} t at {dens:g} kg/m3 "
         "(`bom.csv` has one row per mold and no total row, so that its columns sum).",
         "",
-        *_mold_dimension_lines(man),
-        *site_lines(man),
+        *mold_summary_lines(man),
+        *(site_summary_lines(man) if "site/setting_out.csv" in man.get("files", {}) else []),
         "## Time per stage",
         "",
         "| stage | seconds |",
@@ -430,13 +433,6 @@ def summary_markdown(man: dict, images: list[str]) -> str:
     return "\n".join(lines)
 
 
-def site_lines(man: dict) -> list[str]:
-    """The setting-out section, when the package has the site's files."""
-    from .marking_plan import summary_lines
-
-    return summary_lines(man) if "site/setting_out.csv" in man.get("files", {}) else []
-
-
 def write_report(folder: str | Path, man: dict | None = None) -> list[Path]:
     """Write ``report/`` of the package in ``folder`` (reading its manifest unless given)."""
     from .manifest import load_manifest
@@ -450,49 +446,13 @@ def write_report(folder: str | Path, man: dict | None = None) -> list[Path]:
     plot_search_curves(man, out / images[1])
     plot_set_sizes(man, out / images[2])
     plot_view_3d(man, out / images[3])
-    (out / "summary.md").write_text(summary_markdown(man, images), encoding="utf-8")
-    return [out / i for i in images] + [out / "summary.md"]
+    summary = summary_markdown(man, images)
+    (out / "summary.md").write_text(summary, encoding="utf-8")
+    from .gltf import write_glb
+    from .html_report import write_index_html
 
-
-def _mold_dimension_lines(man: dict) -> list[str]:
-    """The molds' dimensions (as ``drawings/molds.csv``) and their mirror pairs."""
-    from ..elements.mold_dimensions import mold_dimensions
-    from .drawings import mirror_images
-
-    M = np.array([c["mold_vertices"] for c in man["clusters"]], float)
-    d = mold_dimensions(M)
-    mirrors = mirror_images(man)
-    pairs = sorted({tuple(sorted((a, b))) for a, (b, _) in mirrors.items()})
-    lines = [
-        "## Mold dimensions",
-        "",
-        "Bottom face edges 0-3 and diagonals (0-2, 1-3) in mm, side bevels in degrees "
-        "(from vertical, + leaning out); every dimension of the top and sides is in "
-        "`drawings/Mxx.dxf` and `drawings/molds.csv`.",
-        "",
-        "| mold | count | bottom edges mm | diagonals mm | bevels deg | mirror image of |",
-        "|---|---:|---|---|---|---|",
+    write_glb(out / "assembly.glb", man)
+    write_index_html(out, man, out / "assembly.glb", summary)
+    return [out / i for i in images] + [
+        out / n for n in ("summary.md", "assembly.glb", "index.html")
     ]
-    for i, c in enumerate(man["clusters"]):
-        lines.append(
-            f"| {c['id']} | {c['count']} | "
-            + " / ".join(f"{v * 1e3:.1f}" for v in d.bottom_edges_m[i])
-            + " | "
-            + " / ".join(f"{v * 1e3:.1f}" for v in d.bottom_diagonals_m[i])
-            + " | "
-            + " / ".join(f"{v:.2f}" for v in d.bevels_deg[i])
-            + f" | {mirrors.get(c['id'], ('-',))[0]} |"
-        )
-    lines += [
-        "",
-        (
-            f"Mirror-image pairs ({len(pairs)}; within the congruence tolerance): "
-            + ", ".join(f"{a}/{b}" for a, b in pairs)
-            + ": two molds, but with the same templates turned over (a flat piece's mirror "
-            "image is that piece face down), so one set of template patterns serves both."
-            if pairs
-            else "No two molds are mirror images of each other."
-        ),
-        "",
-    ]
-    return lines
