@@ -5,6 +5,7 @@ import sys
 
 from .export import export_one
 from .fea import fea_one
+from .files import files_one
 from .formfind import formfind_one
 from .joints import joints_one
 from .optimizer import optimizer_one
@@ -25,6 +26,8 @@ if __name__ == "__main__":
         print(json.dumps({"rows": polish_one(*rest)}, default=float))
     elif kind == "fea-one":
         print(json.dumps(fea_one(*rest), default=float))
+    elif kind == "files-one":
+        print(json.dumps(files_one(*rest), default=float))
     elif kind == "run-one":
         print(json.dumps(run_one(*rest), default=float))
     else:

@@ -359,4 +359,8 @@ def cmd_bench(args) -> int:
         from ..bench.plans import bench_plans
 
         return bench_plans(args.md, quiet=args.quiet, max_seconds=args.max_seconds or 20.0)
+    if args.what == "files":
+        from ..bench.files import bench_files
+
+        return bench_files(args.cases, args.md, quiet=args.quiet)
     return bench_formfind(args.cases, args.md, quiet=args.quiet)

@@ -222,10 +222,21 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="benchmarks; results go to docs/benchmarks.md")
     p.add_argument(
         "what",
-        choices=["formfind", "run", "export", "optimizer", "plans", "joints", "polish", "fea"],
+        choices=[
+            "formfind",
+            "run",
+            "export",
+            "optimizer",
+            "plans",
+            "joints",
+            "polish",
+            "fea",
+            "files",
+        ],
         help="which benchmark (plans: the user-plan corpus through the CLI and inspect; "
         "joints: the default packages' joints, run and inspected; polish: nlopt after the search; "
-        "fea: the analysis model written and solved by CalculiX)",
+        "fea: the analysis model written and solved by CalculiX; files: the .3dm, drawings, site "
+        "files, GLB and HTML report, with the page's load in headless Chromium)",
     )
     p.add_argument(
         "--resume", action="store_true", help="run: keep rows of bench/out/run.json, add missing"

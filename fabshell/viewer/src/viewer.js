@@ -94,7 +94,10 @@ function show(container, glbBase64, status, picked) {
           render();
         });
         render();
-        if (status) status.textContent = `3D view: ${n} elements`;
+        if (status) {
+          status.textContent = `3D view: ${n} elements`;
+          status.dataset.drawnMs = performance.now().toFixed(0);
+        }
         resolve(n);
       },
       (err) => {
