@@ -8,8 +8,8 @@ file is in millimetres with the unit declared, so that it reads back at
 true size:
 
 * ``assembly.step`` -- AP214 with names (E0001 ...), a colour per cluster
-  and one product per cluster grouping its elements (build123d's XCAF
-  writer); ``assembly.igs`` -- the same solids in IGES BRep mode
+  and one product per cluster grouping its elements (OCCT's XCAF writer,
+  :mod:`fabshell.cad.xcaf`); ``assembly.igs`` -- the same solids in IGES BRep mode
   (``write.iges.brep.mode = 1``: manifold solid B-rep objects, type 186),
   which keeps solids as solids; IGES carries no names or colours here
   (OCCT's XCAF IGES writer took 92 s for 3,000 solids).
@@ -50,7 +50,8 @@ from ..errors import BRepError, ExportError
 MM = 1000.0
 
 
-def _scale_mm(shape):
+def scale_mm(shape):
+    """``shape`` (metres) scaled to millimetres, about the origin."""
     t = gp_Trsf()
     t.SetScale(gp_Pnt(0, 0, 0), MM)
     return BRepBuilderAPI_Transform(shape, t, True).Shape()
@@ -140,30 +141,11 @@ def write_iges(path: Path, shapes_mm) -> None:
 
 
 def write_step_solids(path: Path, named_shapes_mm, colours=None, groups=None) -> None:
-    """STEP AP214 in millimetres: named (and coloured, grouped) solids via build123d's XCAF writer."""
-    from build123d import Color, Compound, Solid, export_step
+    """STEP AP214 in millimetres: named (and coloured, grouped) solids, through OCCT's
+    XCAF writer (:func:`fabshell.cad.xcaf.write_named_step`)."""
+    from .xcaf import write_named_step
 
-    children = []
-    if groups is None:
-        for i, (name, shape) in enumerate(named_shapes_mm):
-            s = Solid(shape)
-            s.label = name
-            if colours is not None:
-                s.color = Color(*colours[i])
-            children.append(s)
-        top = Compound(children=children, label=path.stem)
-    else:
-        for gname, members, colour in groups:
-            parts = []
-            for name, shape in members:
-                s = Solid(shape)
-                s.label = name
-                s.color = Color(*colour)
-                parts.append(s)
-            children.append(Compound(children=parts, label=gname, color=Color(*colour)))
-        top = Compound(children=children, label=path.stem)
-    if not export_step(top, str(path)):
-        raise ExportError(f"cannot write {path}")
+    write_named_step(path, named_shapes_mm, colours, groups)
 
 
 def design_surface_shape(manifest: dict):
@@ -265,7 +247,7 @@ def write_brep(folder: Path, manifest: dict, progress=None) -> dict:
     solids, molds = build_solids(manifest, progress)
     colours = cluster_colours(len(manifest["clusters"]))
     idx = {e["id"]: i for i, e in enumerate(manifest["elements"])}
-    solids_mm = [_scale_mm(s) for s in solids]
+    solids_mm = [scale_mm(s) for s in solids]
     groups = []
     for ci, c in enumerate(manifest["clusters"]):
         groups.append((c["id"], [(m, solids_mm[idx[m]]) for m in c["members"]], colours[ci]))
@@ -275,13 +257,13 @@ def write_brep(folder: Path, manifest: dict, progress=None) -> dict:
     write_iges(folder / "assembly.igs", solids_mm)
     (folder / "molds").mkdir(exist_ok=True)
     for ci, (c, m) in enumerate(zip(manifest["clusters"], molds, strict=True)):
-        mm = _scale_mm(m)
+        mm = scale_mm(m)
         write_step_solids(
             folder / "molds" / f"{c['id']}.step", [(c["id"], mm)], colours=[colours[ci]]
         )
         write_iges(folder / "molds" / f"{c['id']}.igs", [mm])
     call(progress, "writing surface.step")
-    surf = _scale_mm(design_surface_shape(manifest))
+    surf = scale_mm(design_surface_shape(manifest))
     from OCP.STEPControl import STEPControl_AsIs, STEPControl_Writer
 
     Interface_Static.SetCVal_s("write.step.unit", "MM")

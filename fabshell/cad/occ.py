@@ -1,8 +1,7 @@
 """Everything that talks to OpenCascade (OCP), in one module.
 
-OCP 8 (with build123d 0.13) renamed the collection types raw OCP code meets
-(``TColgp_Array2OfPnt`` is ``OCP.collections.Array2_gp_Pnt``); keeping every
-raw OCP call here means one place to follow such changes.  Importing OCP
+The names that differ between OCP 7.9 (CadQuery's) and 8.0 (build123d's) come
+from :mod:`fabshell.cad.ocp`.  Importing OCP
 costs about a second, so this module is imported only where needed.
 
 Geometry: the NumPy design surface and boundary curves as exact
@@ -14,13 +13,13 @@ them with OCCT's local extrema search (seeded with the NumPy parameters:
 from __future__ import annotations
 
 import numpy as np
-from OCP.collections import Array1_double, Array1_gp_Pnt, Array1_int, Array2_gp_Pnt
 from OCP.Extrema import Extrema_GenLocateExtPS, Extrema_LocateExtPC
 from OCP.Geom import Geom_BSplineCurve, Geom_BSplineSurface
 from OCP.GeomAdaptor import GeomAdaptor_Curve, GeomAdaptor_Surface
 from OCP.gp import gp_Pnt
 
 from ..shape.surface import DEGREE, BoundaryCurve, DesignSurface, HeightSurface, greville
+from .ocp import Array1_double, Array1_gp_Pnt, Array1_int, Array2_gp_Pnt
 
 
 def quiet_occt() -> None:

@@ -35,28 +35,17 @@ class SolidRead:
 
 
 def _step_shapes(path: Path) -> list:
-    """``[(name, TopoDS_Shape)]`` of every solid of a STEP file (names from the XCAF labels)."""
-    from build123d import Solid, import_step
+    """``[(name, TopoDS_Solid)]`` of every solid of a STEP file (names from the XCAF
+    labels: the product of each solid, :func:`fabshell.cad.xcaf.read_named_solids`)."""
+    from ..errors import ExportError
+    from .xcaf import read_named_solids
 
     if not path.is_file():
         raise InspectionError(f"{path} is missing")
-    comp = import_step(str(path))
-    out = []
-
-    def walk(node):
-        if isinstance(node, Solid):
-            out.append((node.label, node.wrapped))
-            return
-        kids = list(getattr(node, "children", []) or [])
-        if kids:
-            for k in kids:
-                walk(k)
-        else:
-            for s in node.solids():
-                out.append((s.label or node.label, s.wrapped))
-
-    walk(comp)
-    return out
+    try:
+        return [(name, solid) for name, _, solid in read_named_solids(path)]
+    except ExportError as exc:
+        raise InspectionError(str(exc)) from None
 
 
 def _vertices(shape) -> np.ndarray:

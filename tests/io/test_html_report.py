@@ -111,7 +111,10 @@ def test_the_report_page_opens_from_disk_and_draws_the_3d_view(c2_48_package, tm
     url = page.resolve().as_uri()
     dom = _headless("--dump-dom", url)
     assert dom.returncode == 0, dom.stderr[-2000:]
-    assert f'id="viewer-status">3D view: {m["N"]} elements<' in dom.stdout
+    # the viewer resolved: it says how many elements it drew, and when
+    assert re.search(
+        rf'id="viewer-status" data-drawn-ms="\d+">3D view: {m["N"]} elements<', dom.stdout
+    )
     assert 'data-errors="0"' in dom.stdout
     shot = tmp_path / "shot.png"
     r = _headless("--window-size=1200,1000", f"--screenshot={shot}", url)
