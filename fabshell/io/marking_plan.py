@@ -26,6 +26,10 @@ from ..core.site import SiteFrame
 
 # Text on paper: ISO 3098's smallest height for drawings to be read on site, mm
 MIN_TEXT_MM = 2.5
+# The share of elements whose label must fit inside them at the plan's scale (the
+# smallest few, slivers at a boundary, would otherwise set it: c2-3072's smallest
+# takes a 29 mm label at most, its median 117 mm)
+FIT_SHARE = 0.98
 # Standard plan scales 1:n, largest drawing first
 SCALES = (10, 20, 25, 50, 75, 100, 125, 200, 250, 500, 1000, 2000, 5000)
 # A3 landscape, mm, and the drawable window on it (margins, title strip)
@@ -52,38 +56,70 @@ SETTING_OUT_COLUMNS = [
 @dataclass(frozen=True)
 class MarkingLayout:
     """How the marking plan is laid out: the scale ``1:scale``, the text height on
-    paper (mm), and each sheet's window ``(E_min, N_min, E_max, N_max)`` m with the
-    indices of the elements labelled on it."""
+    paper (mm), each sheet's window ``(E_min, N_min, E_max, N_max)`` m with the
+    indices of the elements labelled on it, each label's angle, and the
+    elements too small for their label at this scale."""
 
     scale: int
     text_mm: float
     windows_m: np.ndarray  # (s, 4)
     labelled: tuple[np.ndarray, ...]  # per sheet, element indices
+    angles_deg: np.ndarray  # (N,) each label's reading direction, from +E counterclockwise
+    overflow: np.ndarray  # elements whose label does not fit inside them at this scale
 
     @property
     def n_sheets(self) -> int:
         return len(self.windows_m)
 
 
-def label_room_m(plan: np.ndarray) -> np.ndarray:
+def label_room_m(plan: np.ndarray, direction: np.ndarray | None = None) -> np.ndarray:
     """``(N,)`` the largest text height (m, in the plan) whose label box
-    (:data:`LABEL_BOX_H`), centred on the element's centroid, lies inside its
-    plan outline ``plan (N, 4, 2)``: the box's half-diagonal within the
-    distance from the centroid to the nearest edge (a convex outline)."""
+    (:data:`LABEL_BOX_H`), centred on the element's centroid and read along the
+    unit ``direction (N, 2)`` (default: along +E), lies inside its convex plan
+    outline ``plan (N, 4, 2)``.
+
+    For each edge with inward unit normal n at distance d from the centroid the
+    box's corners stay inside while ``h (a |n.u| + b |n.v|) <= d``, (a, b) the
+    box's half sizes in text heights, u the reading direction, v across it.
+    """
+    N = len(plan)
+    u = np.tile([1.0, 0.0], (N, 1)) if direction is None else np.asarray(direction, float)
+    v = np.stack([-u[:, 1], u[:, 0]], axis=-1)
     c = plan.mean(axis=1, keepdims=True)
-    p, q = plan, np.roll(plan, -1, axis=1)
-    d = q - p
-    cross = d[..., 0] * (c - p)[..., 1] - d[..., 1] * (c - p)[..., 0]
-    dist = np.abs(cross) / np.maximum(np.linalg.norm(d, axis=-1), 1e-12)
-    half_diag = 0.5 * float(np.hypot(*LABEL_BOX_H))
-    return dist.min(axis=1) / half_diag
+    d = np.roll(plan, -1, axis=1) - plan
+    n = np.stack([-d[..., 1], d[..., 0]], axis=-1)
+    n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
+    dist = np.einsum("nek,nek->ne", n, c - plan)
+    n *= np.sign(dist.sum(axis=1))[:, None, None]  # inward, either winding
+    dist = np.abs(dist)
+    a, b = 0.5 * np.array(LABEL_BOX_H)
+    den = a * np.abs(np.einsum("nek,nk->ne", n, u)) + b * np.abs(np.einsum("nek,nk->ne", n, v))
+    return (dist / np.maximum(den, 1e-12)).min(axis=1)
+
+
+def label_directions(plan: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each element's reading direction ``(N, 2)`` (unit; +E, or along its longer
+    first or second edge where that gives a label at least a quarter larger,
+    turned to read left to right) and the label room along it ``(N,)`` m."""
+    N = len(plan)
+    flat = np.tile([1.0, 0.0], (N, 1))
+    e1, e2 = plan[:, 1] - plan[:, 0], plan[:, 2] - plan[:, 1]
+    L1, L2 = np.linalg.norm(e1, axis=1), np.linalg.norm(e2, axis=1)
+    u = np.where((L1 >= L2)[:, None], e1 / L1[:, None], e2 / L2[:, None])
+    u = np.where((u[:, :1] < -1e-9) | ((np.abs(u[:, :1]) <= 1e-9) & (u[:, 1:] < 0)), -u, u)
+    room_flat, room_u = label_room_m(plan, flat), label_room_m(plan, u)
+    turn = room_u > 1.25 * room_flat
+    return np.where(turn[:, None], u, flat), np.where(turn, room_u, room_flat)
 
 
 def marking_layout(plan: np.ndarray) -> MarkingLayout:
     """The layout of the marking plan of elements with plan outlines ``plan (N, 4, 2)``
-    (site E, N, m)."""
-    room = float(label_room_m(plan).min())
-    # the drawing's scale: the smallest element's label at least MIN_TEXT_MM high
+    (site E, N, m): the largest standard scale at which the labels of at least
+    :data:`FIT_SHARE` of the elements, :data:`MIN_TEXT_MM` high, fit inside them
+    (the others carry theirs across their outline, on a white ground)."""
+    direction, room_all = label_directions(plan)
+    room_all = 0.9 * room_all  # a tenth clear of the outline's lines
+    room = float(np.quantile(room_all, 1.0 - FIT_SHARE))
     fits = [n for n in SCALES if room * 1e3 / n >= MIN_TEXT_MM]
     scale = fits[-1] if fits else SCALES[0]
     lo, hi = plan.reshape(-1, 2).min(axis=0), plan.reshape(-1, 2).max(axis=0)
@@ -105,7 +141,9 @@ def marking_layout(plan: np.ndarray) -> MarkingLayout:
             if ids.size:
                 windows.append(np.r_[w0, w0 + win])
                 labelled.append(ids)
-    return MarkingLayout(scale, text_mm, np.array(windows), tuple(labelled))
+    overflow = np.flatnonzero(room_all < text_mm * 1e-3 * scale)
+    angles = np.degrees(np.arctan2(direction[:, 1], direction[:, 0]))
+    return MarkingLayout(scale, text_mm, np.array(windows), tuple(labelled), angles, overflow)
 
 
 def _corners(manifest: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -154,7 +192,7 @@ def write_marking_dxf(path: Path, manifest: dict) -> None:
 
     _, S = _corners(manifest)
     plan = S[:, :4, :2]
-    room = label_room_m(plan)
+    direction, room = label_directions(plan)
     doc = ezdxf.new("R2010", setup=True)
     doc.units = ezdxf.units.M
     for name, colour in (
@@ -168,15 +206,17 @@ def write_marking_dxf(path: Path, manifest: dict) -> None:
     ):
         doc.layers.add(name, color=colour)
     msp = doc.modelspace()
-    for e, P, h in zip(manifest["elements"], plan, room, strict=True):
+    align = ezdxf.enums.TextEntityAlignment
+    for e, P, h, u in zip(manifest["elements"], plan, room, direction, strict=True):
         msp.add_lwpolyline([tuple(p) for p in P], close=True, dxfattribs={"layer": "ELEMENTS"})
-        c = P.mean(axis=0)
-        msp.add_text(e["id"], height=h, dxfattribs={"layer": "IDS"}).set_placement(
-            (c[0], c[1] + 0.1 * h), align=ezdxf.enums.TextEntityAlignment.BOTTOM_CENTER
+        c, v = P.mean(axis=0), np.array([-u[1], u[0]])
+        turn = {"rotation": float(np.degrees(np.arctan2(u[1], u[0])))}
+        msp.add_text(e["id"], height=h, dxfattribs={"layer": "IDS", **turn}).set_placement(
+            tuple(c + 0.1 * h * v), align=align.BOTTOM_CENTER
         )
-        msp.add_text(e["cluster"], height=0.7 * h, dxfattribs={"layer": "MOLDS"}).set_placement(
-            (c[0], c[1] - 0.1 * h), align=ezdxf.enums.TextEntityAlignment.TOP_CENTER
-        )
+        msp.add_text(
+            e["cluster"], height=0.7 * h, dxfattribs={"layer": "MOLDS", **turn}
+        ).set_placement(tuple(c - 0.1 * h * v), align=align.TOP_CENTER)
         msp.add_point(tuple(P[0] + 0.15 * (c - P[0])), dxfattribs={"layer": "CORNER1"})
     for kind, layer in (("supported", "SUPPORTED"), ("free", "FREE")):
         for E in _sides(manifest, S, kind):
@@ -210,7 +250,8 @@ def write_marking_pdf(path: Path, manifest: dict, layout: MarkingLayout | None =
     mold_index = {c["id"]: i for i, c in enumerate(manifest["clusters"])}
     colours = np.asarray(cluster_colours(len(mold_index)))
     face_col = 0.35 * colours[[mold_index[e["cluster"]] for e in elements]] + 0.65
-    sup, free = _sides(manifest, S, "supported"), _sides(manifest, S, "free")
+    sup = np.array(_sides(manifest, S, "supported")).reshape(-1, 2, 2)
+    free = np.array(_sides(manifest, S, "free")).reshape(-1, 2, 2)
     pt = 72.0 / 25.4  # points per mm
     frame = SiteFrame.of_parameters(manifest["parameters"])
     title = (
@@ -228,21 +269,34 @@ def write_marking_pdf(path: Path, manifest: dict, layout: MarkingLayout | None =
         ax.set_ylim(window[1], window[3])
         ax.set_aspect("equal")
         ax.tick_params(labelsize=6)
-        ax.add_collection(PolyCollection(plan, facecolors=face_col, edgecolors="k", lw=0.3))
-        ax.add_collection(LineCollection(sup, colors="#c81e1e", lw=2.0))
-        ax.add_collection(LineCollection(free, colors="#1e5ac8", lw=1.5, linestyles="--"))
-        c1 = plan[:, 0] + 0.15 * (plan.mean(axis=1) - plan[:, 0])
+        # only what reaches into the window (a large shell's sheet holds a few
+        # hundred of its elements; drawing all on each of 59 sheets took 79 s)
+        seen = _in_window(plan, window)
+        ax.add_collection(
+            PolyCollection(plan[seen], facecolors=face_col[seen], edgecolors="k", lw=0.3)
+        )
+        for edges, style in (
+            (sup, {"colors": "#c81e1e", "lw": 2.0}),
+            (free, {"colors": "#1e5ac8", "lw": 1.5, "linestyles": "--"}),
+        ):
+            if len(edges):
+                ax.add_collection(LineCollection(edges[_in_window(edges, window)], **style))
+        c1 = plan[seen, 0] + 0.15 * (plan[seen].mean(axis=1) - plan[seen, 0])
         ax.plot(c1[:, 0], c1[:, 1], ".", ms=1.5, color="k")
+        spill = set(L.overflow.tolist())
         for i in labelled:
             c = plan[i].mean(axis=0)
-            ax.text(*c, elements[i]["id"], fontsize=text_mm * pt, ha="center", va="bottom")
+            style = {"ha": "center", "rotation": L.angles_deg[i], "rotation_mode": "anchor"}
+            if i in spill:  # too small for its label: across its outline, on white
+                style["bbox"] = {"fc": "white", "ec": "none", "pad": 0.3}
+            ax.text(*c, elements[i]["id"], fontsize=text_mm * pt, va="bottom", **style)
             ax.text(
                 *c,
                 elements[i]["cluster"],
                 fontsize=0.7 * text_mm * pt,
-                ha="center",
                 va="top",
                 color="0.3",
+                **style,
             )
         for n, w in enumerate([] if grid is None else grid):
             ax.add_patch(plt.Rectangle(w[:2], *(w[2:] - w[:2]), fill=False, lw=1.0, ec="0.2"))
@@ -286,11 +340,19 @@ def write_marking_pdf(path: Path, manifest: dict, layout: MarkingLayout | None =
             plt.close(fig)
 
 
+def _in_window(shapes: np.ndarray, window: np.ndarray) -> np.ndarray:
+    """``(n,)`` whether each of ``shapes (n, m, 2)`` has its bounding box in the
+    window ``(E_min, N_min, E_max, N_max)``."""
+    lo, hi = shapes.min(axis=1), shapes.max(axis=1)
+    return np.all(hi >= window[:2], axis=1) & np.all(lo <= window[2:], axis=1)
+
+
 def _north_arrow(fig) -> None:
-    """North up (the plan is drawn in the site frame): an arrow at the top right."""
+    """North up (the plan is drawn in the site frame): an arrow at the bottom right."""
     from matplotlib.patches import FancyArrow
 
-    x, y, length = 1 - 20 / SHEET_MM[0], 1 - 35 / SHEET_MM[1], 18 / SHEET_MM[1]
+    # in the strip below the drawing, at the right (the drawing fills the sheet above)
+    x, y, length = 1 - 20 / SHEET_MM[0], 6 / SHEET_MM[1], 16 / SHEET_MM[1]
     fig.add_artist(
         FancyArrow(
             x,

@@ -108,26 +108,43 @@ def test_marking_plan_dxf_has_every_id_inside_its_element_and_the_sides(c2_48_pa
 
 
 def test_a_large_plan_is_split_into_sheets_with_every_id_legible():
-    # a 40 x 30 grid of 0.6 m squares, slightly sheared
-    i, j = np.meshgrid(np.arange(40), np.arange(30), indexing="ij")
-    base = np.c_[i.ravel(), j.ravel()] * 0.6
-    sq = np.array([[0, 0], [0.6, 0], [0.6, 0.6], [0, 0.6]])
-    plan = base[:, None] + sq[None] + 0.1 * (base[:, None, 1:2] / 18.0) * np.array([1.0, 0.0])
+    # a 60 x 40 grid of 0.4 m squares, sheared, with a row of slivers 0.06 m deep
+    i, j = np.meshgrid(np.arange(60), np.arange(40), indexing="ij")
+    base = np.c_[i.ravel(), j.ravel()] * 0.4
+    sq = np.array([[0, 0], [0.4, 0], [0.4, 0.4], [0, 0.4]])
+    plan = base[:, None] + sq[None] + 0.1 * (base[:, None, 1:2] / 16.0) * np.array([1.0, 0.0])
+    sliver = np.array([[0, 0], [0.4, 0], [0.4, 0.06], [0, 0.06]])
+    plan = np.concatenate([plan, np.arange(10)[:, None, None] * [0.4, 0] + sliver - [0, 0.06]])
     L = marking_layout(plan)
     assert L.n_sheets > 1
     labelled = np.concatenate(L.labelled)
     assert sorted(labelled) == list(range(len(plan)))  # each element on exactly one sheet
     assert L.text_mm >= MIN_TEXT_MM
-    # at the sheet's scale the label (text height text_mm on paper) fits its element
+    # the slivers do not set the scale: they carry their labels across their outline
+    assert set(L.overflow) == set(range(2400, 2410)) and L.scale >= 20
+    # every other label (text_mm high on paper, at its angle) lies inside its element
     h_m = L.text_mm * 1e-3 * L.scale
-    assert np.all(label_room_m(plan) >= h_m - 1e-12)
-    half = 0.5 * h_m * np.array(LABEL_BOX_H)
+    a, b = 0.5 * h_m * np.array(LABEL_BOX_H)
     for w, ids in zip(L.windows_m, L.labelled, strict=True):
-        c = plan[ids].mean(axis=1)
-        assert np.all(c >= w[:2]) and np.all(c <= w[2:])  # the label on its own sheet
-        for cc, P in zip(c, plan[ids], strict=True):
-            for corner in (cc + half * s for s in ([1, 1], [1, -1], [-1, 1], [-1, -1])):
-                assert _inside(corner, P)
+        for k in ids:
+            c = plan[k].mean(axis=0)
+            assert np.all(c >= w[:2]) and np.all(c <= w[2:])  # the label on its own sheet
+            if k in L.overflow:
+                continue
+            t = np.radians(L.angles_deg[k])
+            u, v = np.array([np.cos(t), np.sin(t)]), np.array([-np.sin(t), np.cos(t)])
+            for su, sv in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
+                assert _inside(c + su * a * u + sv * b * v, plan[k]), k
+
+
+def test_a_long_element_reads_along_its_length():
+    # 3 m by 0.25 m: a label along it is larger than one across
+    P = np.array([[[0.0, 0.0], [0.0, 3.0], [-0.25, 3.0], [-0.25, 0.0]]])
+    L = marking_layout(P)
+    assert abs(abs(L.angles_deg[0]) - 90.0) < 1e-9
+    flat = label_room_m(P)[0]
+    along = label_room_m(P, np.array([[0.0, 1.0]]))[0]
+    assert along > 1.25 * flat  # the label is turned where it gains a quarter
 
 
 def _pages(pdf: bytes) -> int:
