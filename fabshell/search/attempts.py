@@ -75,6 +75,7 @@ class Attempts:
         :class:`Metrics` of its solids.
         """
         self.attempts_read += 1
+        self.fresh_projection_starts()
         t = time.perf_counter()
         lab, perm = self.merged_state(st, pairs)
         a = self.evaluator.assignment(lab, perm)
@@ -352,23 +353,20 @@ class Attempts:
             from concurrent.futures import ProcessPoolExecutor
 
             workers.WORKER_SEARCH = self
-            self._fork_starts = (
-                self.design.warm_starts(),
-                self.evaluator.centroid_uv,
-            )
             self._pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("fork"))
         return self._pool
 
-    def restore_projection_starts(self) -> None:
-        """In a worker: the closest-point queries' warm starts as they were when the
-        workers were forked.  An attempt's last bits depend on where its
-        projections start (the iterations converge to round-off from anywhere
-        near); which worker runs which attempt depends on the clock, so each
-        starts from the same state, and a search gives the same vertices to the
-        last bit every time."""
-        cache, centroid_uv = self._fork_starts
-        self.design.restore_warm_starts(cache)
-        self.evaluator.centroid_uv = centroid_uv
+    def fresh_projection_starts(self) -> None:
+        """Forget the closest-point queries' warm starts: each attempt's first
+        projections start afresh (on the height field from each vertex's x, y;
+        on a curve from a sampled parameter), its later ones from its own earlier
+        answers.  An attempt's last bits depend on where its projections start
+        (the iterations converge to round-off from anywhere near), so an attempt
+        gives the same result to the last bit in this process or in any worker,
+        whatever ran before it there: the search's answer does not depend on the
+        number of workers (measured with tests/guard_search.py: c2-192's 577
+        attempts 14.6 s, were 14.3 s with warm starts; c2-768's 5,500 234 s, were 279 s)."""
+        self.design.restore_warm_starts({})
 
     def try_groups(self, st: SearchState, groups: list, note: str):
         """Merge ``groups`` (each a pair and its mirror image); on failure drop the groups

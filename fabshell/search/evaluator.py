@@ -33,9 +33,10 @@ class ShellEvaluator:
     only in the fully symmetric subspace); ``local``: a merge's problem moves only
     the vertices of the merged sets' faces and their neighbours.
 
-    ``centroid_uv`` is the closest-point queries' last answer, their next warm
-    start: an attempt's last bits depend on it (see
-    :meth:`MergeSearch.restore_projection_starts`)."""
+    Its measures start their closest-point queries afresh (on the height field,
+    from each point's own x, y), so that a measure's last bits depend on the
+    point measured, not on what was measured before it (see
+    :meth:`MergeSearch.fresh_projection_starts`)."""
 
     def __init__(
         self,
@@ -62,7 +63,6 @@ class ShellEvaluator:
         # the vertices measured against the surface: all but the interior supports
         self._surface_vertices = np.flatnonzero(~((mesh.tags == 2) & ~mesh.boundary_vertex_mask))
         self._symmetric_param = None
-        self.centroid_uv = None
 
     def assignment(self, label, orbit_perm) -> Assignment:
         """Face-level assignment from set labels and correspondences of the orbits."""
@@ -80,12 +80,12 @@ class ShellEvaluator:
         planarity, the faces' orientation and area), before any solid is built,
         and ``(distances, centroid feet, normals)`` for :meth:`measure`."""
         mesh = self.mesh.with_vertices(x)
+        self.design.restore_warm_starts({})  # the measure of x alone, whatever came before
         d = np.zeros(mesh.n_vertices)
         T = self._surface_vertices
         d[T] = np.linalg.norm(x[T] - self.design.foot_points(x[T], T), axis=1)
         cen = x[mesh.faces].mean(axis=1)
-        foot, uv = self.design.surface.closest_points(cen, start=self.centroid_uv)
-        self.centroid_uv = uv
+        foot, uv = self.design.surface.closest_points(cen)
         normals = self.design.surface.normals(uv)
         vm = measure_vertices(
             mesh, d, normals, self.ref_area, self.params.tolerances, self.ref_turns

@@ -95,7 +95,6 @@ class MergeSearch(CandidateOrder, Attempts, FinalPass, Paths, Conclusion):
         self.records: list[SearchRecord] = []
         self.workers = params.search_workers
         self._pool = None
-        self._fork_starts = ({}, None)  # projection warm starts at the workers' fork
         # groups -> (state, note, future): attempts run ahead (_run_ahead), not yet read
         self._ahead: dict = {}
         self._orbit_sets_of = None  # (orbit labels, orbits of each set) of the last state
@@ -459,13 +458,15 @@ class MergeSearch(CandidateOrder, Attempts, FinalPass, Paths, Conclusion):
             groups = self.disjoint_groups(st, cands, batch)
             n = sum(len(g) for g in groups)
             call(self.progress, f"k search: k = {st.k}, round {rounds}: {n} merges")
-            if len(groups) == 1 and self.workers > 1:
-                # single merges: stream the next candidates through the workers,
-                # up to the first feasible one or the end of the streak
+            if len(groups) == 1:
+                # single merges: stream the next candidates (through the workers, if
+                # any), up to the first feasible one or the end of the streak; the
+                # same attempts in the same order with one worker or many
                 new, bad = self.attempt_stream(
                     st,
                     cands[: self.tuning.max_streak - streak],
-                    f"round {rounds}, single merges side by side",
+                    f"round {rounds}, single merges"
+                    + (" side by side" if self.workers > 1 else ""),
                     self.deadline,
                     resolve=True,
                     ahead=self.workers,

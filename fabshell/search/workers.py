@@ -19,7 +19,6 @@ def _attempt_in_worker(
     s = WORKER_SEARCH
     s.progress = None  # only the parent reports progress
     s.records = []
-    s.restore_projection_starts()
     new, _, _ = s.attempt(st, pairs, note, give_up=True, mu0=mu0, guarded=guarded)
     return new, list(s.records)
 
@@ -31,7 +30,6 @@ def _batch_in_worker(st: SearchState, groups: list, note: str):
     s = WORKER_SEARCH
     s.progress = None
     s.records = []
-    s.restore_projection_starts()
     flat = [g for grp in groups for g in grp]
     new, _, (prob, res, a) = s.attempt(st, flat, note)
     bad_flat = None if new is not None else s.implicated(st, prob, res, a, flat)

@@ -686,3 +686,27 @@ def test_a_final_pass_merge_continues_the_pass_from_its_geometry():
     m, _ = s.evaluator.measure(r.state.x, a, r.state.slot_bevels)
     assert m.feasible and a.k == r.k
     assert not s.candidates(r.state, {k for k, v in s.failed.items() if v == s.version}, 2)
+
+
+def test_one_worker_and_two_give_the_same_answer_to_the_bit():
+    """The same attempt budget with 1 and 2 workers: the same k, sets,
+    correspondences, vertices and bevels, to the last bit (issue 29: the answer
+    must not depend on the number of workers)."""
+    budget = 25  # c2-48's search reads 39 attempts to its end: cut in its final pass
+    one = _search(1, max_attempts=budget).run()
+    two = _search(2, max_attempts=budget).run()
+    assert one.extra["final_pass"]["attempts"] == two.extra["final_pass"]["attempts"] == budget
+    assert one.k == two.k < one.n_orbits
+    for a, b in (
+        (one.state.orbit_label, two.state.orbit_label),
+        (one.state.orbit_perm, two.state.orbit_perm),
+        (one.state.x, two.state.x),
+        (one.state.slot_bevels, two.state.slot_bevels),
+    ):
+        np.testing.assert_array_equal(a, b)
+    # the same attempts, in the same order (the notes say what ran in a worker)
+    notes = [
+        [r.note.replace(", run ahead", "").replace(" side by side", "") for r in res.records]
+        for res in (one, two)
+    ]
+    assert notes[0] == notes[1]
