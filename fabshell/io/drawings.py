@@ -25,6 +25,18 @@ from ..elements.mold_dimensions import MoldDimensions, mirror_pairs, mold_dimens
 MM = 1000.0
 
 
+def new_dxf(units: int, layers: dict[str, int]):
+    """An ezdxf R2010 document in ``units`` (``ezdxf.units``) with ``layers``
+    ``{name: ACI colour}``."""
+    import ezdxf
+
+    doc = ezdxf.new("R2010", setup=True)
+    doc.units = units
+    for name, colour in layers.items():
+        doc.layers.add(name, color=colour)
+    return doc
+
+
 def mirror_images(manifest: dict) -> dict[str, tuple[str, float]]:
     """``{mold id: (its mirror image's id, error m)}`` both ways."""
     clusters = manifest["clusters"]
@@ -142,17 +154,9 @@ def write_drawings(folder: str | Path, manifest: dict, progress=None) -> dict:
     d = mold_dimensions(M)
     mirrors = mirror_images(manifest)
     call(progress, f"drawings: {len(clusters)} molds")
+    layers = {"BOTTOM": 7, "TOP": 5, "SIDES": 3, "DIMENSIONS": 1, "TEXT": 7}
     for i, c in enumerate(clusters):
-        doc = ezdxf.new("R2010", setup=True)
-        doc.units = ezdxf.units.MM
-        for name, colour in (
-            ("BOTTOM", 7),
-            ("TOP", 5),
-            ("SIDES", 3),
-            ("DIMENSIONS", 1),
-            ("TEXT", 7),
-        ):
-            doc.layers.add(name, color=colour)
+        doc = new_dxf(ezdxf.units.MM, layers)
         _draw_mold(doc.modelspace(), c, M[i], d, i, mirrors.get(c["id"]))
         doc.saveas(out / f"{c['id']}.dxf")
     write_dimension_table(out / "molds.csv", manifest, d, mirrors)

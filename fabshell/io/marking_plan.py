@@ -193,18 +193,10 @@ def write_marking_dxf(path: Path, manifest: dict) -> None:
     _, S = _corners(manifest)
     plan = S[:, :4, :2]
     direction, room = label_directions(plan)
-    doc = ezdxf.new("R2010", setup=True)
-    doc.units = ezdxf.units.M
-    for name, colour in (
-        ("ELEMENTS", 7),
-        ("IDS", 7),
-        ("MOLDS", 8),
-        ("CORNER1", 6),
-        ("SUPPORTED", 1),
-        ("FREE", 5),
-        ("NORTH", 7),
-    ):
-        doc.layers.add(name, color=colour)
+    from .drawings import new_dxf
+
+    layers = {"ELEMENTS": 7, "IDS": 7, "MOLDS": 8, "CORNER1": 6, "SUPPORTED": 1, "FREE": 5}
+    doc = new_dxf(ezdxf.units.M, layers | {"NORTH": 7})
     msp = doc.modelspace()
     align = ezdxf.enums.TextEntityAlignment
     for e, P, h, u in zip(manifest["elements"], plan, room, direction, strict=True):
