@@ -260,6 +260,19 @@ PARAMETERS: dict[str, Parameter] = {
         "--paths",
         metavar="N",
     ),
+    "scheduler": Parameter(
+        "",
+        None,
+        None,
+        "",
+        "where the k search's attempts run: empty, this machine's worker processes; "
+        "'local', a Dask cluster started on this machine with `workers` processes; or a "
+        "Dask scheduler's address, tcp://HOST:PORT, whose workers have fabshell installed "
+        "(docs/search.md); the answer is the same on each",
+        "--scheduler",
+        metavar="ADDRESS",
+        allowed="'', local or tcp://HOST:PORT",
+    ),
     "guarded_merges": Parameter(
         False,
         None,
@@ -279,6 +292,15 @@ def check_value(name: str, value, par: Parameter) -> None:
     ``par``: one of its choices, true or false where its default is, else a number
     within ``low`` to ``high`` (a whole number where the default is one)."""
     default, lo, hi, unit = par[:4]
+    if isinstance(default, str) and par.choices is None:
+        if not isinstance(value, str):
+            raise InputError(f"{name} = {value!r} must be a text ({par.allowed})")
+        if name == "scheduler" and value not in ("", "local") and "://" not in value:
+            raise InputError(
+                f"scheduler = {value!r} is not a scheduler's address; use '' (this machine's "
+                "worker processes), local (a Dask cluster on this machine) or tcp://HOST:PORT"
+            )
+        return
     if par.choices is not None:
         if value not in par.choices:
             raise InputError(
@@ -363,6 +385,7 @@ class RunParameters:
     workers: int = PARAMETERS["workers"].default
     search_paths: int = PARAMETERS["search_paths"].default
     guarded_merges: bool = PARAMETERS["guarded_merges"].default
+    scheduler: str = PARAMETERS["scheduler"].default
 
     def __post_init__(self):
         for f in fields(self):

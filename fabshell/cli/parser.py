@@ -89,7 +89,9 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
             type=None if par.choices else type(par.default),
             choices=par.choices,
             metavar=par.metavar or (par.unit.upper().replace("/", "_") or None),
-            help=f"{par.help} (default {par.default}{unit})",
+            help=f"{par.help} (default {par.default!r}{unit})"
+            if isinstance(par.default, str)
+            else f"{par.help} (default {par.default}{unit})",
         )
 
 

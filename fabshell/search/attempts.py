@@ -347,7 +347,18 @@ class Attempts:
         return len(self._ahead)
 
     def _worker_pool(self):
-        """The worker processes (forked on first use: they inherit this search)."""
+        """The worker processes (forked on first use: they inherit this search), or
+        with a ``scheduler`` a Dask cluster, the search sent to its workers once
+        (:class:`~fabshell.search.dask_pool.DaskPool`)."""
+        if self._pool is None and self.params.scheduler:
+            from .dask_pool import DaskPool
+
+            call(
+                self.progress, f"k search: attempts on the Dask cluster at {self.params.scheduler}"
+            )
+            pool = DaskPool(self.params.scheduler, self.workers)
+            pool.send(self)
+            self._pool = pool
         if self._pool is None:
             import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor

@@ -119,6 +119,14 @@ class MergeSearch(CandidateOrder, Attempts, FinalPass, Paths, Conclusion):
         self._chord_points = len(mid)
         del mid
 
+    def __getstate__(self) -> dict:
+        """What a Dask worker gets (:mod:`fabshell.search.dask_pool`): the search
+        without its pool, its progress reporter, its attempts in flight and its
+        records (a worker keeps only those of the attempt it runs)."""
+        state = self.__dict__.copy()
+        state.update(_pool=None, progress=None, _ahead={}, records=[])
+        return state
+
     # ----------------------------------------------------------- plumbing
     def problem(
         self, a: Assignment, st: SearchState, lab: np.ndarray, merged_sets=None

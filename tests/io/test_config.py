@@ -158,6 +158,9 @@ def test_every_parameter_is_written_once_and_the_dataclass_and_options_follow():
         elif par.choices:
             expected = par.choices[-1]
             argv = [par.flag, expected]
+        elif isinstance(par.default, str):  # a text: the scheduler's address
+            expected = "tcp://10.0.0.7:8786"
+            argv = [par.flag, expected]
         else:
             expected = par.high if isinstance(par.default, int) else 0.5 * (par.low + par.high)
             argv = [par.flag, str(expected)]

@@ -688,6 +688,19 @@ def test_a_final_pass_merge_continues_the_pass_from_its_geometry():
     assert not s.candidates(r.state, {k for k, v in s.failed.items() if v == s.version}, 2)
 
 
+def same_answer(a, b) -> None:
+    """Two search results are the same: k, attempts read, sets, correspondences,
+    vertices and bevels, to the bit."""
+    assert a.k == b.k and a.extra["final_pass"]["attempts"] == b.extra["final_pass"]["attempts"]
+    for x, y in (
+        (a.state.orbit_label, b.state.orbit_label),
+        (a.state.orbit_perm, b.state.orbit_perm),
+        (a.state.x, b.state.x),
+        (a.state.slot_bevels, b.state.slot_bevels),
+    ):
+        np.testing.assert_array_equal(x, y)
+
+
 def test_one_worker_and_two_give_the_same_answer_to_the_bit():
     """The same attempt budget with 1 and 2 workers: the same k, sets,
     correspondences, vertices and bevels, to the last bit (issue 29: the answer
@@ -696,14 +709,8 @@ def test_one_worker_and_two_give_the_same_answer_to_the_bit():
     one = _search(1, max_attempts=budget).run()
     two = _search(2, max_attempts=budget).run()
     assert one.extra["final_pass"]["attempts"] == two.extra["final_pass"]["attempts"] == budget
-    assert one.k == two.k < one.n_orbits
-    for a, b in (
-        (one.state.orbit_label, two.state.orbit_label),
-        (one.state.orbit_perm, two.state.orbit_perm),
-        (one.state.x, two.state.x),
-        (one.state.slot_bevels, two.state.slot_bevels),
-    ):
-        np.testing.assert_array_equal(a, b)
+    assert one.k < one.n_orbits
+    same_answer(one, two)
     # the same attempts, in the same order (the notes say what ran in a worker)
     notes = [
         [r.note.replace(", run ahead", "").replace(" side by side", "") for r in res.records]
