@@ -70,3 +70,24 @@ def run(
     if rise is None and not formfound:
         rise = default_rise_m(shell.mesh)
     return run_shell(shell, params, FormFindOptions(rise_m=rise), progress, formfound)
+
+
+def build123d_compound(folder: str | Path):
+    """The package in ``folder`` as a build123d ``Compound`` tree (the case, a
+    ``Compound`` per mold, a ``Solid`` per element, names and colours of
+    ``assembly.step``, mm): :func:`fabshell.cad.objects.build123d_compound`.
+    Needs ``fabshell[build123d]``."""
+    from .cad.objects import build123d_compound as compound
+    from .io.manifest import load_manifest
+
+    return compound(load_manifest(Path(folder)))
+
+
+def cadquery_assembly(folder: str | Path):
+    """The package in ``folder`` as a CadQuery ``Assembly`` (a sub-assembly per mold,
+    a part per element, names and colours of ``assembly.step``, mm):
+    :func:`fabshell.cad.objects.cadquery_assembly`.  Needs ``fabshell[cadquery]``."""
+    from .cad.objects import cadquery_assembly as assembly
+    from .io.manifest import load_manifest
+
+    return assembly(load_manifest(Path(folder)))

@@ -100,6 +100,13 @@ def test_only_cad_imports_opencascade_and_only_nlopt_phase_imports_nlopt():
 
 
 def test_every_folder_is_a_layer():
-    folders = {p.name for p in PACKAGE.iterdir() if p.is_dir() and p.name != "__pycache__"}
+    # a folder of Python modules is a layer; fabshell/viewer holds the report's
+    # JavaScript viewer (package data), no Python
+    folders = {
+        p.name
+        for p in PACKAGE.iterdir()
+        if p.is_dir() and p.name != "__pycache__" and any(p.rglob("*.py"))
+    }
+    assert not list((PACKAGE / "viewer").rglob("*.py"))
     modules = {p.stem for p in PACKAGE.glob("*.py")} - {"__init__"}
     assert folders | modules == set(LAYER), "a module or folder without a layer"

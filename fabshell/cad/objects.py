@@ -10,25 +10,24 @@ from its own extra, installed beside that kernel: ``fabshell[build123d]``
 (OCP 8.0) or ``fabshell[cadquery]`` (CadQuery 2.8, OCP 7.9); fabshell runs on
 either (:mod:`fabshell.cad.ocp`).
 
-    from fabshell.cad.objects import cadquery_assembly
-    assy = cadquery_assembly("exports/c2-192")   # then assy.save("shell.step"), show(assy)
+    from fabshell.api import cadquery_assembly
+    assy = cadquery_assembly("exports/c2-192")   # then assy.export("shell.step"), show(assy)
+
+Here they take the package's manifest (a dict); :mod:`fabshell.api` reads it from
+the package's folder.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from ..errors import ExportError
 
 
-def package_solids(folder: str | Path) -> tuple[dict, list[tuple[str, tuple, list]]]:
-    """``(manifest, [(mold id, (r, g, b) sRGB, [(element id, TopoDS_Solid mm)])])`` of
-    the package in ``folder``, molds in the manifest's order, members in theirs."""
+def package_solids(man: dict) -> list[tuple[str, tuple, list]]:
+    """``[(mold id, (r, g, b) sRGB, [(element id, TopoDS_Solid mm)])]`` of the package
+    whose manifest is ``man``, molds in the manifest's order, members in theirs."""
     from ..core.colours import cluster_colours
-    from ..io.manifest import load_manifest
     from .export import build_solids, scale_mm
 
-    man = load_manifest(Path(folder))
     solids, _ = build_solids(man)
     index = {e["id"]: i for i, e in enumerate(man["elements"])}
     colours = cluster_colours(len(man["clusters"]))
@@ -40,11 +39,11 @@ def package_solids(folder: str | Path) -> tuple[dict, list[tuple[str, tuple, lis
         )
         for i, c in enumerate(man["clusters"])
     ]
-    return man, tree
+    return tree
 
 
-def build123d_compound(folder: str | Path):
-    """The package in ``folder`` as a build123d ``Compound``: ``label`` the case, a
+def build123d_compound(man: dict):
+    """The package of manifest ``man`` as a build123d ``Compound``: ``label`` the case, a
     child ``Compound`` per mold (``label``, ``color``), under each a ``Solid`` per
     element (``label``, ``color``); millimetres."""
     try:
@@ -53,9 +52,8 @@ def build123d_compound(folder: str | Path):
         raise ExportError(
             f"build123d is not installed ({exc}): pip install 'fabshell[build123d]'"
         ) from exc
-    man, tree = package_solids(folder)
     molds = []
-    for mold, rgb, members in tree:
+    for mold, rgb, members in package_solids(man):
         parts = []
         for name, shape in members:
             s = Solid(shape)
@@ -65,8 +63,8 @@ def build123d_compound(folder: str | Path):
     return Compound(children=molds, label=man["case"])
 
 
-def cadquery_assembly(folder: str | Path):
-    """The package in ``folder`` as a CadQuery ``Assembly`` named after the case: a
+def cadquery_assembly(man: dict):
+    """The package of manifest ``man`` as a CadQuery ``Assembly`` named after the case: a
     sub-assembly per mold (``name``, ``color``), under each a part per element
     (``name``, ``color``, its solid where it is in the shell); millimetres."""
     try:
@@ -75,9 +73,8 @@ def cadquery_assembly(folder: str | Path):
         raise ExportError(
             f"CadQuery is not installed ({exc}): pip install 'fabshell[cadquery]'"
         ) from exc
-    man, tree = package_solids(folder)
     assy = cq.Assembly(name=man["case"])
-    for mold, rgb, members in tree:
+    for mold, rgb, members in package_solids(man):
         colour = cq.Color(*rgb)
         sub = cq.Assembly(name=mold, color=colour)
         for name, shape in members:

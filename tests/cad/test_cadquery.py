@@ -43,7 +43,7 @@ def test_a_package_written_on_ocp_7_9_passes_inspect(cq_package):
 def test_the_package_as_a_cadquery_assembly(cq_package, tmp_path):
     import cadquery as cq
 
-    from fabshell.cad.objects import cadquery_assembly
+    from fabshell.api import cadquery_assembly
     from fabshell.cad.xcaf import read_tree
     from fabshell.core.colours import cluster_colours
     from fabshell.elements.metrics import volumes

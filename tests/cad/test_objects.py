@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fabshell.cad.objects import build123d_compound
+from fabshell.api import build123d_compound
 from fabshell.core.colours import cluster_colours
 from fabshell.elements.metrics import volumes
 
