@@ -220,8 +220,7 @@ def run_shell(
         )
     optimized, ms, metrics, joints, setbacks = final
     timings["measure"] = time.perf_counter() - t
-    overlap = joints is not None and joints.overlapping(params.tol_overlap_um * 1e-6)
-    if not result.feasible and metrics.feasible and not overlap:
+    if not result.feasible and _package_meets(final, params):
         # The search measures its solids before the final bevels and the joints'
         # setbacks; those can tip a marginal tolerance (c2-3072's bearing) to a pass.
         # Say so rather than report "no k met every tolerance" beside a feasible package.

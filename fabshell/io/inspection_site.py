@@ -23,9 +23,8 @@ def _check_setting_out(ins: Inspection, folder: Path, man: dict, brep_vertices: 
     frame = SiteFrame.of_parameters(man["parameters"])
     with open(folder / "site" / "setting_out.csv", newline="", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
-    order = {
-        (f, c): j for j, (f, c) in enumerate((f, c) for f in ("bottom", "top") for c in "1234")
-    }
+    # the CSV's (face, corner) -> the solid's vertex: bottom 1-4 are 0-3, top 1-4 are 4-7
+    order = {(f, str(c + 1)): 4 * i + c for i, f in enumerate(("bottom", "top")) for c in range(4)}
     corners: dict[str, np.ndarray] = {}
     problems: list[str] = []
     for r in rows:
