@@ -448,6 +448,7 @@ def _final_measure(planar: QuadMesh, x, a, bevels, params, search, design, occ, 
     joints (:func:`~fabshell.elements.joints.set_back`), distances on the OCCT
     surface and curves: ``(optimized mesh, MoldSet, Metrics, Joints, slot
     setbacks (k, 4) m)``."""
+    from .cad.export import rejected_solids
     from .elements.joints import set_back
     from .elements.metrics import measure
     from .params import BevelMode
@@ -482,4 +483,11 @@ def _final_measure(planar: QuadMesh, x, a, bevels, params, search, design, occ, 
         joints_built_m=params.joint_mm * 1e-3,
         reference_turns=search.evaluator.ref_turns,
     )
+    # the NumPy checks are meant to accept only solids OCCT builds; where they and
+    # OCCT disagree the package is not feasible (and the pipeline steps back),
+    # rather than the export stopping on it
+    rejected = rejected_solids(ms.elements.vertices)
+    if rejected:
+        call(progress, f"OCCT rejects {len(rejected)} element solids: {rejected[0][1]}")
+        metrics = replace(metrics, occt_rejected=len(rejected))
     return optimized, ms, metrics, joints, setbacks

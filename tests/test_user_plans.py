@@ -21,7 +21,13 @@ from fabshell.errors import InputError
 from fabshell.io import plans
 from fabshell.io.inputs import load_case, load_mesh_file
 from fabshell.io.obj import write_obj
-from fabshell.shape.formcheck import folded_in_plan, forced_to_ground, form_kept, release_corners
+from fabshell.shape.formcheck import (
+    folded_in_plan,
+    forced_to_ground,
+    form_kept,
+    release_corners,
+    support_layout,
+)
 
 
 def _obj(tmp_path, name, P, F):
@@ -106,8 +112,30 @@ def test_nearly_coincident_vertices_make_a_face_degenerate():
     assert vertex_gap_ratios(dart)[0] < MIN_EDGE_RATIO
 
 
+def test_supports_at_one_point_or_on_one_line_are_warned_and_the_rest_not(tmp_path, capsys):
+    path = _obj(tmp_path, "s", *plans.square())
+    for rule in ("ids:14", "sides:xmin", "ids:0,7,14,21"):  # a point, a side, a diagonal row
+        w = support_layout(load_mesh_file(path, [rule]).mesh)
+        assert w is not None and "bending" in w, rule
+    assert "one vertex (14)" in support_layout(load_mesh_file(path, ["ids:14"]).mesh)
+    assert "all on one line" in support_layout(load_mesh_file(path, ["sides:xmin"]).mesh)
+    for rule in ("corners", "sides:xmin,xmax", "boundary", "ids:0,5,30"):
+        sh = load_mesh_file(path, [rule])
+        assert support_layout(sh.mesh) is None and sh.source["warnings"] == [], rule
+    # the command line says so on stderr, and the package's summary too
+    from fabshell.cli import main
+
+    out = tmp_path / "pkg"
+    argv = ["run", "--mesh", str(path), "--supports", "sides:xmin", "--rise", "2"]
+    code = main(argv + ["--out", str(out), "--no-brep", "--quiet", "--max-attempts", "5"])
+    err = capsys.readouterr().err
+    assert code in (0, 3) and "warning: the shell stands on 6 vertices" in err
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["source"]["warnings"] and "**Warning**" in (out / "report/summary.md").read_text()
+
+
 # ------------------------------------------------------------------ hygiene
-def test_an_unwelded_mesh_is_welded_and_reported(tmp_path):
+def test_an_unwelded_mesh_is_welded_and_reported(tmp_path, capsys):
     P, F = plans.square()
     Pu, Fu = plans.unwelded(P, F)
     path = _obj(tmp_path, "unwelded", Pu, Fu)
@@ -116,6 +144,10 @@ def test_an_unwelded_mesh_is_welded_and_reported(tmp_path):
     rep = sh.source["repairs"]
     assert rep["welded_vertices"] == len(Pu) - len(P)
     assert any("welded" in line for line in rep["lines"])
+    from fabshell.cli.arguments import _tell_input
+
+    _tell_input(sh)  # what the command line prints on reading it
+    assert f"unwelded.obj: welded {len(Pu) - len(P)} vertices" in capsys.readouterr().err
     # support ids are the file's: vertex 0 of the file is the first face's first corner
     sh_ids = load_mesh_file(path, ["ids:0"])
     assert int(np.sum(sh_ids.mesh.tags == VertexTag.SUPPORT)) == 1

@@ -122,6 +122,23 @@ def make_solid(V: np.ndarray, element_id: str = "") -> TopoDS_Solid:
     return solid
 
 
+def rejected_solids(V: np.ndarray) -> list[tuple[int, str]]:
+    """The element solids ``V (N, 8, 3)`` that OCCT does not build as valid solids
+    (:func:`make_solid`): ``[(index, reason)]``, empty when all are valid.
+
+    The search's NumPy checks (folded faces, coincident vertices, darts) are
+    meant to accept only what OCCT builds; this is the check that they did,
+    about 3 ms per element.
+    """
+    bad = []
+    for i, v in enumerate(np.asarray(V, float)):
+        try:
+            make_solid(v, str(i))
+        except BRepError as exc:
+            bad.append((i, str(exc)))
+    return bad
+
+
 def solid_volume(shape) -> float:
     props = GProp_GProps()
     BRepGProp.VolumeProperties_s(shape, props)

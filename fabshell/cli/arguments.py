@@ -46,9 +46,11 @@ def _shell_input(args, cfg: dict | None = None):
     if case and mesh:
         raise InputError("give either a CASE or --mesh FILE, not both")
     if mesh:
-        return load_mesh_file(
+        shell = load_mesh_file(
             mesh, supports, level=level, formfound=formfound, release_corners=release
         )
+        _tell_input(shell)
+        return shell
     if release:
         raise InputError(
             "--release-corners applies to --mesh; a built-in case has its own supports"
@@ -67,6 +69,27 @@ def _shell_input(args, cfg: dict | None = None):
             "(`--config design.toml`, from `fabshell init`); docs/tutorial.md shows each"
         )
     return load_case(case, level)
+
+
+def _tell_input(shell) -> None:
+    """What reading the plan changed or found, on stderr: the repairs, the released
+    corners, the warnings (each also in the manifest's ``source`` and summary.md)."""
+    import sys
+
+    src = shell.source
+    for line in (src.get("repairs") or {}).get("lines") or []:
+        print(f"{src['mesh_file']}: {line}", file=sys.stderr)
+    released = src.get("released_supports") or []
+    if released:
+        from ..errors import format_ids
+
+        print(
+            f"corners released: {len(released)} supports became free "
+            f"(vertices {format_ids(released)} of the plan)",
+            file=sys.stderr,
+        )
+    for w in src.get("warnings") or []:
+        print(f"warning: {w}", file=sys.stderr)
 
 
 def _formfind_options(args, shell, cfg: dict | None = None):

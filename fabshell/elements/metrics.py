@@ -252,6 +252,9 @@ class Metrics:
     # negative gaps are set back, and the smallest bearing fraction
     joints_open_mm: MetricValue = MetricValue(0.0, None, "mm")
     joints_bearing: MetricValue = MetricValue(1.0, None, "1", at_least=True)
+    # element solids OCCT does not build as valid solids (measured by the pipeline on
+    # the final solids, fabshell.cad.export.rejected_solids; 0 where not measured)
+    occt_rejected: int = 0
 
     @property
     def degenerate(self) -> bool:
@@ -268,7 +271,11 @@ class Metrics:
 
     @property
     def feasible(self) -> bool:
-        return all(m.passed for m in self.tolerance_metrics().values()) and not self.degenerate
+        return (
+            all(m.passed for m in self.tolerance_metrics().values())
+            and not self.degenerate
+            and self.occt_rejected == 0
+        )
 
     def tolerance_metrics(self) -> dict[str, MetricValue]:
         return {
@@ -285,6 +292,8 @@ class Metrics:
         bad = [k for k, m in self.tolerance_metrics().items() if not m.passed]
         if self.degenerate:
             bad.append("degenerate faces")
+        if self.occt_rejected:
+            bad.append("solids OCCT rejects")
         return bad
 
     def most_missed(self) -> str | None:
@@ -321,7 +330,8 @@ class Metrics:
             "corner_turn_min": self.corner_turn_min,
             "darts_made": self.darts_made,
             "folded_solids": self.folded_solids,
-            "pass": not self.degenerate,
+            "occt_rejected_solids": self.occt_rejected,
+            "pass": not self.degenerate and self.occt_rejected == 0,
         }
         return d
 

@@ -17,6 +17,7 @@ import numpy as np
 
 from ..core.mesh import QuadMesh, orient_plan, tags_from_supports
 from ..errors import InputError
+from ..shape.formcheck import support_layout
 from ..shape.subdivision import subdivide
 from .cases import get_case
 from .obj import read_obj, read_vertex_ids, tags_path
@@ -256,6 +257,7 @@ def _shell_from_arrays(
             )
         base = mesh.with_tags(tags_from_supports(mesh, kept))
     mesh = subdivide(base, level)
+    layout = support_layout(base)
     return ShellInput(
         mesh,
         name,
@@ -269,6 +271,7 @@ def _shell_from_arrays(
             "repairs": repairs.to_dict() | {"lines": repairs.lines()},
             "release_corners_edges": release_corners,
             "released_supports": released,
+            "warnings": [layout] if layout else [],
         },
         base,
         level,

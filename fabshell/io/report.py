@@ -302,11 +302,12 @@ def summary_markdown(man: dict, images: list[str]) -> str:
             f"| faces keep orientation and area (normal within {nd['orientation_tolerance_rad']} rad; "
             f"area >= {nd['area_ratio_tolerance']:.0%}; shortest edge >= "
             f"{nd.get('edge_ratio_tolerance', 0):.0%} of the longest; no face made a dart), "
-            "no folded solid | "
+            "no folded solid, every solid valid for OCCT | "
             f"{nd['orientation_max_rad']:.3f} rad, {nd['area_ratio_min']:.0%}, "
             f"{nd.get('edge_ratio_min', 1):.0%}, "
             f"{nd.get('darts_made', 0)} darts made, "
-            f"{nd.get('folded_solids', 0)} folded | - | {'yes' if nd['pass'] else '**NO**'} |"
+            f"{nd.get('folded_solids', 0)} folded, "
+            f"{nd.get('occt_rejected_solids', 0)} rejected by OCCT | - | {'yes' if nd['pass'] else '**NO**'} |"
         )
     fk = m.get("form_kept")
     if fk:
@@ -322,8 +323,11 @@ def summary_markdown(man: dict, images: list[str]) -> str:
         )
     released = (man.get("source") or {}).get("released_supports")
     repairs = ((man.get("source") or {}).get("repairs") or {}).get("lines")
-    if released or repairs:
+    warnings = (man.get("source") or {}).get("warnings") or []
+    if released or repairs or warnings:
         lines.append("")
+    for w in warnings:
+        lines.append(f"**Warning**: {w}.")
     if repairs:
         lines.append(f"**The mesh was repaired on reading**: {'; '.join(repairs)}.")
     if released:

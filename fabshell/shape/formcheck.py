@@ -11,6 +11,9 @@ Three checks, all NumPy on plain arrays, none doing I/O:
 * :func:`release_corners` -- the alternative offered: free the support
   vertices at the corners that start such a chain, and their neighbours
   along the boundary within ``edges`` edges.
+* :func:`support_layout` -- *before any work*: supports at fewer than three
+  places, or all on one line in plan, carry a shell only in bending (a
+  cantilever from one edge, an umbrella on one point): warned, not refused.
 * :func:`form_kept` -- *after planarization and fairing*: how far the shell
   moved from the form-found one (largest and mean vertex move), the rise
   kept as a fraction of the rise found, the lowest vertex against the
@@ -95,6 +98,42 @@ class ForcedGround:
             "corners along the diagonals (fabshell.io.plans.ringed_square) stands on its whole "
             "boundary"
         )
+
+
+#: supports whose plan positions have a second principal extent below this share of
+#: the first lie on one line (a side, a row of points)
+COLLINEAR_SUPPORT_SHARE = 0.02
+
+
+def support_layout(mesh: QuadMesh) -> str | None:
+    """A warning when the supports cannot carry a shell in compression, else None.
+
+    Under its own weight a shell that stands on one point, or on supports that
+    all lie on one line in plan (one side of a grid), has nothing to thrust
+    against across that line: it is a cantilever or an umbrella, carried in
+    bending, whatever form the spring network finds for it.  Measured on the
+    supported vertices' plan positions ``(x, y)``: fewer than three, or the
+    singular values ``s_1 >= s_2`` of their centred positions with
+    ``s_2 < COLLINEAR_SUPPORT_SHARE * s_1``.
+    """
+    sup = np.flatnonzero(mesh.tags == VertexTag.SUPPORT)
+    if sup.size == 0:
+        return None  # no supports at all is refused where the supports are read
+    xy = mesh.vertices[sup, :2]
+    s = np.linalg.svd(xy - xy.mean(axis=0), compute_uv=False) if sup.size > 1 else np.zeros(2)
+    if sup.size >= 3 and s[1] >= COLLINEAR_SUPPORT_SHARE * s[0]:
+        return None
+    where = (
+        f"{'one vertex' if sup.size == 1 else f'{sup.size} vertices'} ({format_ids(sup)})"
+        if s[0] <= 1e-9 * max(float(np.ptp(mesh.vertices[:, :2])), 1.0)
+        else f"{sup.size} vertices ({format_ids(sup)}), all on one line in plan"
+    )
+    return (
+        f"the shell stands on {where}: nothing across its plan takes its thrust, "
+        "so it is a cantilever or an umbrella carried in bending, not a shell in "
+        "compression; support it along another side or at points around its plan "
+        "(e.g. --supports sides:xmin,xmax, --supports corners)"
+    )
 
 
 def forced_to_ground(mesh: QuadMesh) -> ForcedGround:

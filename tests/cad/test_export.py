@@ -25,6 +25,37 @@ def box(a=2.0, b=1.0, t=0.1):
     )
 
 
+def test_solids_the_numpy_checks_accept_and_occt_rejects_make_a_package_infeasible():
+    """A top edge shorter than OCCT's vertex tolerance (5e-8 m): NumPy sees no fold,
+    OCCT cannot build the edge.  The pipeline's final measure counts such solids
+    (``rejected_solids``) and a package with one is not feasible, so the pipeline
+    steps back or reports it instead of the export stopping on it."""
+    from dataclasses import replace
+
+    from fabshell.cad.export import rejected_solids
+    from fabshell.elements.metrics import Metrics, MetricValue, folded_solids
+    from fabshell.pipeline import _package_meets
+
+    good = box()
+    sliver = np.array(  # a unit square under a top whose edge 5-6 is 5e-8 m long
+        [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]]
+        + [[0.1, 0.1, 0.1], [0.9, 0.5 - 2.5e-8, 0.1], [0.9, 0.5 + 2.5e-8, 0.1], [0.1, 0.9, 0.1]],
+        float,
+    )
+    V = np.stack([good, sliver, good])
+    assert not folded_solids(V).any()  # the NumPy checks accept all three ...
+    bad = rejected_solids(V)  # ... OCCT does not build the second
+    assert [i for i, _ in bad] == [1] and "edge" in bad[0][1]
+
+    ok = MetricValue(0.0, 1.0, "mm")
+    m = Metrics(*(ok,) * 8, 1.0, np.zeros(3), np.zeros(1))
+    assert m.feasible and _package_meets((None, None, m, None, None), None)
+    m_bad = replace(m, occt_rejected=1)
+    assert not m_bad.feasible and "solids OCCT rejects" in m_bad.failing()
+    assert not _package_meets((None, None, m_bad, None, None), None)
+    assert m_bad.to_dict()["non_degenerate"]["occt_rejected_solids"] == 1
+
+
 def test_solid_from_8_vertices_is_valid_and_exact():
     from OCP.BRepCheck import BRepCheck_Analyzer
 
