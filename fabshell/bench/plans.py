@@ -160,21 +160,27 @@ def outcome(rec: dict) -> str:
     return f"refused (exit {rec['exit']}): {msg[:160]}{'...' if len(msg) > 160 else ''}"
 
 
-def bench_plans(md: str | None = None, quiet: bool = False, max_seconds: float = 20.0) -> int:
-    """Run :data:`MATRIX`; write the "user plans" table into ``docs/benchmarks.md``."""
+def bench_plans(
+    md: str | None = None, quiet: bool = False, max_seconds: float = 120.0, max_attempts: int = 300
+) -> int:
+    """Run :data:`MATRIX`; write the "user plans" table into ``docs/benchmarks.md``.
+
+    Each run on an attempt budget (as the tests run the corpus), so that its answer
+    does not depend on the machine; ``max_seconds`` is only a cap."""
     from .common import machine, publish
 
     folder = Path("bench/out/plans")
     lines = [
         f"Machine: {machine()}. Each row: `fabshell run --mesh PLAN.obj --supports RULE "
-        f"--level L --rise 2 --max-seconds {max_seconds:g}` (plans of `fabshell.io.plans`, cells "
+        f"--level L --rise 2 --max-attempts {max_attempts} --max-seconds {max_seconds:g}` (plans "
+        "of `fabshell.io.plans`, cells "
         "1.5-2 m), then `fabshell inspect` of its package.",
         "",
         "| plan [supports] level | N | k | N/g | rise kept | corner supports released | s | outcome |",
         "|---|---:|---:|---:|---:|---:|---:|---|",
     ]
     for row in MATRIX:
-        rec = run_plan(row, folder, max_seconds)
+        rec = run_plan(row, folder, max_seconds, max_attempts=max_attempts)
         if not quiet:
             print(f"{row.label}: exit {rec['exit']} in {rec['seconds']:.1f} s", flush=True)
         if rec["package"]:

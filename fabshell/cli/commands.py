@@ -358,7 +358,7 @@ def cmd_bench(args) -> int:
     if args.what == "plans":
         from ..bench.plans import bench_plans
 
-        return bench_plans(args.md, quiet=args.quiet, max_seconds=args.max_seconds or 20.0)
+        return bench_plans(args.md, quiet=args.quiet, max_seconds=args.max_seconds or 120.0)
     if args.what == "files":
         from ..bench.files import bench_files
 
