@@ -208,9 +208,11 @@ def cmd_inspect(args) -> int:
 
 def fea_options(args):
     """The :class:`~fabshell.fea.FeaOptions` of the ``--divisions ...`` options given."""
-    from ..fea.options import FEA_PARAMETERS, FeaOptions
+    from ..fea.options import CONTACT_CELL, FEA_PARAMETERS, FeaOptions
 
     given = {k: getattr(args, f"fea_{k}") for k in FEA_PARAMETERS}
+    if given["joint"] == "contact" and given["cell"] is None:
+        given["cell"] = CONTACT_CELL  # the cell contact converges with (fabshell.fea.contact)
     return FeaOptions(**{k: v for k, v in given.items() if v is not None})
 
 
@@ -269,6 +271,12 @@ def cmd_fea(args) -> int:
             f"{r.min_principal_pa / 1e6:.3f} MPa ({r.min_principal_element}) to "
             f"{r.max_principal_pa / 1e6:.3f} MPa ({r.max_principal_element}); ccx {r.ccx_seconds:.1f} s"
         )
+        if r.stabilization_share is not None:
+            print(
+                f"note: the contact joints' stabilizing springs carry {r.stabilization_share:.1%} "
+                "of the weight (at most; docs/fea.md)",
+                file=sys.stderr,
+            )
         if not r.reactions_complete:
             print(
                 "note: with --joint tie the reactions are the held nodes' own: CalculiX does not "

@@ -10,7 +10,9 @@ Units SI: m, N, Pa, kg/m3.  Names, all as in the manifest:
   dependent side of each tie also as a node surface ``E0002_S0_N``;
 - the tie equations of every contact (``*EQUATION``, :mod:`fabshell.fea.ties`), or
   with ``joint = "tie"`` one ``*TIE`` per contact (``T0001`` ...: dependent node
-  surface, independent element surface);
+  surface, independent element surface), or with ``joint = "contact"`` one
+  ``*CONTACT PAIR`` per contact with friction and weak stabilizing springs, in a
+  nonlinear step (:mod:`fabshell.fea.contact`);
 - ``*BOUNDARY``: ``SUPPORTS`` fixed in x, y, z; ``*DLOAD`` gravity on ``EALL``;
   ``*NODE PRINT`` of the support reactions (totals) and of every displacement,
   ``*EL PRINT`` of the stresses (into ``model.dat``), and the same into ``model.frd``.
@@ -22,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .contact import contact_model_lines, step_lines
 from .model import FeaModel
 
 _PER_LINE = 8
@@ -109,6 +112,9 @@ def inp_lines(model: FeaModel) -> list[str]:
                 out += [f"*NSET, NSET={nset}"] + _ids(c.tie.nodes + 1)
                 out += [f"*SURFACE, NAME={nset}, TYPE=NODE", nset]
 
+    if opt.joint == "contact":
+        springs, contact = contact_model_lines(model)
+        out += springs
     out += [
         "*MATERIAL, NAME=CONCRETE",
         "*ELASTIC",
@@ -127,11 +133,12 @@ def inp_lines(model: FeaModel) -> list[str]:
                 f"*TIE, NAME=T{t:04d}, POSITION TOLERANCE={c.tolerance_m:.6g}, ADJUST=NO",
                 f"{model.surface_name(c.b, c.side_b)}_N, {model.surface_name(c.a, c.side_a)}",
             ]
-    out += ["*BOUNDARY", "SUPPORTS, 1, 3", "*STEP"]
-    out += ["*STATIC"]
+    elif opt.joint == "contact":
+        out += contact
+    out += ["*BOUNDARY", "SUPPORTS, 1, 3"]
+    load = ["*DLOAD", f"EALL, GRAV, {opt.gravity_m_s2:.6g}, 0., 0., -1."]
+    out += (step_lines() if opt.joint == "contact" else ["*STEP", "*STATIC"]) + load
     out += [
-        "*DLOAD",
-        f"EALL, GRAV, {opt.gravity_m_s2:.6g}, 0., 0., -1.",
         "*NODE PRINT, NSET=SUPPORTS, TOTALS=ONLY",
         "RF",
         "*NODE PRINT, NSET=REACTING",

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 
+from ..errors import InputError
 from ..params import Parameter, check_value
 
 FEA_PARAMETERS: dict[str, Parameter] = {
@@ -36,9 +37,20 @@ FEA_PARAMETERS: dict[str, Parameter] = {
         "equation (each contact bonded by *EQUATION ties fabshell computes, so that the "
         "reactions are complete) or tie (CalculiX's *TIE: bonded too, its master faces "
         "triangulated, and its printed reactions leave out what the ties carry into the "
-        "supports)",
+        "supports) or contact (CalculiX *CONTACT PAIR with friction: joints that open and "
+        "slide, a nonlinear solve)",
         "--joint",
-        choices=("equation", "tie"),
+        choices=("equation", "tie", "contact"),
+    ),
+    "friction": Parameter(
+        0.6,
+        0.0,
+        2.0,
+        "",
+        "friction coefficient of the joints with --joint contact (0.6: a smooth concrete "
+        "interface, EN 1992-1-1 6.2.5)",
+        "--friction",
+        metavar="MU",
     ),
     "support": Parameter(
         "fixed",
@@ -67,6 +79,11 @@ FEA_PARAMETERS: dict[str, Parameter] = {
 }
 
 
+#: the one cell type CalculiX's contact converges with here: on c2-48, C3D8 in 12 s;
+#: C3D20R was still cutting back its increments after 10 min (fabshell.fea.contact)
+CONTACT_CELL = "C3D8"
+
+
 @dataclass(frozen=True)
 class FeaOptions:
     """How the analysis model is built (see :data:`FEA_PARAMETERS`)."""
@@ -75,6 +92,7 @@ class FeaOptions:
     layers: int = FEA_PARAMETERS["layers"].default
     cell: str = FEA_PARAMETERS["cell"].default
     joint: str = FEA_PARAMETERS["joint"].default
+    friction: float = FEA_PARAMETERS["friction"].default
     support: str = FEA_PARAMETERS["support"].default
     young_gpa: float = FEA_PARAMETERS["young_gpa"].default
     poisson: float = FEA_PARAMETERS["poisson"].default
@@ -87,6 +105,11 @@ class FeaOptions:
             if value is None and FEA_PARAMETERS[f.name].default is None:
                 continue  # the package's own (density)
             check_value(f.name, value, FEA_PARAMETERS[f.name])
+        if self.joint == "contact" and self.cell != CONTACT_CELL:
+            raise InputError(
+                f"--joint contact needs --cell {CONTACT_CELL} (got {self.cell}): CalculiX's "
+                "surface-to-surface contact on quadratic cell faces did not converge (docs/fea.md)"
+            )
 
     def to_dict(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}

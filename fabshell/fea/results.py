@@ -8,6 +8,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from .contact import spring_share
 from .loads import gravity_loads, support_reactions
 from .model import FeaModel
 
@@ -23,7 +24,9 @@ class FeaResult:
     largest tension and compression over all integration points, with their
     elements; ``ccx_seconds``, ``ccx_max_rss_mb``; ``reactions_complete``: False
     with CalculiX ``*TIE`` joints, whose shares of the reactions are unknown (the
-    reactions are then the held nodes' own, docs/fea.md)."""
+    reactions are then the held nodes' own, docs/fea.md); ``stabilization_share``
+    with contact joints: the share of the weight their stabilizing springs carry
+    (:func:`~fabshell.fea.contact.spring_share`; None otherwise)."""
 
     reaction_n: tuple[float, float, float]
     weight_n: float
@@ -40,6 +43,7 @@ class FeaResult:
     ccx_seconds: float
     ccx_max_rss_mb: float
     reactions_complete: bool
+    stabilization_share: float | None = None
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -70,8 +74,8 @@ def summarize(
     points of cells ``stress_cells (q,)`` (0-based)."""
     opt = model.options
     loads = gravity_loads(model.mesh, model.density_kg_m3, opt.gravity_m_s2)
-    complete = opt.joint == "equation"
-    ties = model.tie_matrix if complete else None
+    complete = opt.joint in ("equation", "contact")
+    ties = model.tie_matrix if opt.joint == "equation" else None
     R = support_reactions(rf, loads, model.support_nodes, ties).sum(axis=0)
     W = model.weight_n
     mag = np.linalg.norm(displacement, axis=1)
@@ -96,4 +100,5 @@ def summarize(
         ccx_seconds=float(ccx["seconds"]),
         ccx_max_rss_mb=float(ccx["max_rss_mb"]),
         reactions_complete=complete,
+        stabilization_share=spring_share(model, displacement) if opt.joint == "contact" else None,
     )

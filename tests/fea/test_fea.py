@@ -155,6 +155,43 @@ def test_tied_contacts_move_together_and_released_ones_come_apart(c2_48_package,
     assert slips["released"] > 1e-3 * scale
 
 
+def test_contact_joints_open_and_slide_and_the_reactions_balance(c2_48_package, tmp_path, capsys):
+    """``--joint contact``: every contact a CalculiX *CONTACT PAIR with friction (and
+    weak stabilizing springs, whose share of the weight is measured): ccx converges,
+    the reactions balance the BOM's weight, and joints open and slide by millimetres
+    where the bonded model's do not move."""
+    _, package, man = c2_48_package
+    work = tmp_path / "pkg"
+    shutil.copytree(package, work)
+    assert main(["fea", str(work), "--joint", "contact", "--solve"]) == 0  # C3D8 chosen for it
+    assert "stabilizing springs carry" in capsys.readouterr().err
+    res = json.loads((work / "fea" / "results.json").read_text())
+    W = _bom_weight_n(work)
+    Rx, Ry, Rz = res["reaction_n"]
+    assert abs(Rz - W) < 5e-3 * W and np.hypot(Rx, Ry) < 5e-3 * W
+    text = (work / "fea" / "model.inp").read_text()
+    model = fea_model(man, FeaOptions(joint="contact", cell="C3D8"))
+    assert text.count("*CONTACT PAIR") == len(model.contacts) == 88
+    assert "*FRICTION\n0.6," in text and "*EQUATION" not in text and "*TIE" not in text
+    u = node_vectors(
+        read_dat(work / "fea" / "model.dat"), "displacements", "NALL", len(model.mesh.nodes)
+    )
+    # the springs' share, recomputed from the deck's own spring cards and ccx's displacements
+    lines = text.splitlines()
+    k = {
+        lines[i][len("*SPRING, ELSET=") :]: float(lines[i + 2].split(",")[0])
+        for i, line in enumerate(lines)
+        if line.startswith("*SPRING, ELSET=")
+    }
+    start = lines.index("*ELEMENT, TYPE=SPRING2, ELSET=STAB1") + 1
+    end = next(i for i in range(start, len(lines)) if lines[i].startswith("*"))
+    pairs = np.array([[int(v) for v in lines[i].split(",")[1:]] for i in range(start, end)]) - 1
+    share = k["STAB1"] * np.abs(u[pairs[:, 0]] - u[pairs[:, 1]]).sum(axis=0).max() / W
+    assert share == pytest.approx(res["stabilization_share"], rel=1e-3) and share < 0.05
+    slips = [_joint_slip(model, u, c.tie.nodes, c.a, c.side_a) for c in model.contacts]
+    assert max(slips) > 1e-3  # joints open or slide (c2-48: 6 mm)
+
+
 def test_missing_ccx_is_named(c2_48_package, tmp_path, monkeypatch):
     _, _, man = c2_48_package
     model = write_fea_folder(tmp_path, man, FeaOptions(cell="C3D8", divisions=1, layers=1))
