@@ -239,5 +239,10 @@ def test_fea_options_are_checked(c2_48_package, tmp_path, capsys):
     shutil.copytree(package, work)
     assert main(["fea", str(work), "--divisions", "0"]) == 2
     assert "divisions" in capsys.readouterr().err
+    # contact converges with linear cells only: a quadratic one is refused, with the reason
+    assert main(["fea", str(work), "--joint", "contact", "--cell", "C3D20R"]) == 2
+    assert "--joint contact needs --cell C3D8" in capsys.readouterr().err
+    assert main(["fea", str(work), "--joint", "contact", "--friction", "-1"]) == 2
+    assert "friction" in capsys.readouterr().err
     assert not (work / "fea").exists()
     assert not [p for p in work.iterdir() if p.name.startswith(".fea-")]
