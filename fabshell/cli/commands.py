@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 from ..errors import ConvergenceError, InputError
@@ -216,14 +217,34 @@ def fea_options(args):
     return FeaOptions(**{k: v for k, v in given.items() if v is not None})
 
 
+@contextmanager
+def terminate_as_interrupt():
+    """SIGTERM handled as Ctrl-C while the block runs (the clean-ups of staged folders
+    and child processes run; exit 130), the previous handler restored after it."""
+    import signal
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    try:
+        previous = signal.signal(signal.SIGTERM, interrupt)
+    except ValueError:  # not the main thread: leave the handler alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def cmd_fea(args) -> int:
     import shutil
-    import tempfile
 
     from ..core.progress import Progress
     from ..errors import ExportError, SolverError
     from ..fea import solve_model, write_fea_folder
     from ..io.manifest import load_manifest
+    from ..io.outdir import staged_directory
 
     folder = Path(args.folder)
     if not (folder / "manifest.json").is_file():
@@ -231,9 +252,10 @@ def cmd_fea(args) -> int:
     options = fea_options(args)
     manifest = load_manifest(folder)
     progress = Progress(enabled=False if args.quiet else None)
-    # built aside, then swapped in whole: an old fea/ stays until the new one is complete
-    with tempfile.TemporaryDirectory(dir=folder, prefix=".fea-") as tmp:
-        tmp = Path(tmp)
+    # built aside, then swapped in whole: an old fea/ stays until the new one is
+    # complete, and a run stopped (Ctrl-C, SIGTERM) leaves neither half a folder
+    # nor CalculiX running (fabshell.fea.ccx.run_ccx)
+    with terminate_as_interrupt(), staged_directory(folder / "fea", force=True) as tmp:
         progress(f"fea: meshing {len(manifest['elements'])} elements ({options.cell})")
         model = write_fea_folder(tmp, manifest, options)
         progress(
@@ -244,18 +266,13 @@ def cmd_fea(args) -> int:
         if args.solve:
             progress("fea: running CalculiX")
             result = solve_model(tmp, model, picture=tmp / "fea_displacement.png")
-        old = folder / "fea"
-        try:
-            if old.exists():
-                shutil.rmtree(old)
             picture = tmp / "fea_displacement.png"
             if picture.exists():
-                (folder / "report").mkdir(exist_ok=True)
-                shutil.move(str(picture), str(folder / "report" / picture.name))
-            shutil.move(str(tmp), str(old))
-            tmp.mkdir()  # for TemporaryDirectory's clean-up
-        except OSError as exc:
-            raise ExportError(f"cannot write {old}: {exc}") from exc
+                try:
+                    (folder / "report").mkdir(exist_ok=True)
+                    shutil.move(str(picture), str(folder / "report" / picture.name))
+                except OSError as exc:
+                    raise ExportError(f"cannot write {folder / 'report'}: {exc}") from exc
     progress.done("fea written")
     print(
         f"{folder / 'fea'}: model.inp, model.msh ({len(model.mesh.nodes)} nodes, "

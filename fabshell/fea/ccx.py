@@ -48,7 +48,12 @@ def run_ccx(folder: Path, job: str = "model", threads: int | None = None) -> dic
         proc = subprocess.Popen(
             [exe, "-i", job], cwd=folder, stdout=log, stderr=subprocess.STDOUT, env=env
         )
-        _, status, usage = _wait(proc)
+        try:
+            _, status, usage = _wait(proc)
+        except BaseException:  # interrupted: CalculiX must not run on in a deleted folder
+            proc.kill()
+            proc.wait()
+            raise
     seconds = time.perf_counter() - t0
     text = (folder / "ccx.log").read_text(encoding="utf-8", errors="replace")
     errors = [line.strip() for line in text.splitlines() if "*ERROR" in line]

@@ -192,6 +192,48 @@ def test_contact_joints_open_and_slide_and_the_reactions_balance(c2_48_package, 
     assert max(slips) > 1e-3  # joints open or slide (c2-48: 6 mm)
 
 
+def test_a_stopped_solve_leaves_no_half_folder_and_no_ccx_running(c2_48_package, tmp_path):
+    """SIGTERM while CalculiX runs: fabshell exits 130, CalculiX is stopped with it, and
+    the package has no fea/ and no staging folder (an old fea/ would be kept)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    _, package, _ = c2_48_package
+    work = tmp_path / "pkg"
+    shutil.copytree(package, work)
+    argv = [sys.executable, "-m", "fabshell", "fea", str(work), "--solve", "--quiet"]
+    proc = subprocess.Popen(argv + ["--joint", "contact"], stderr=subprocess.PIPE, text=True)
+
+    def ccx_pids():
+        out = []
+        for p in os.listdir("/proc"):
+            try:
+                cmd = open(f"/proc/{p}/cmdline", "rb").read().split(b"\0")
+                if (
+                    cmd
+                    and cmd[0].endswith(b"ccx")
+                    and os.readlink(f"/proc/{p}/cwd").startswith(str(work))
+                ):
+                    out.append(int(p))
+            except OSError:
+                continue
+        return out
+
+    t0 = time.time()
+    while time.time() - t0 < 120 and not ccx_pids() and proc.poll() is None:
+        time.sleep(0.05)
+    assert ccx_pids(), "CalculiX never started"
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=60) == 130
+    assert "interrupted" in proc.stderr.read()
+    time.sleep(0.5)
+    assert not ccx_pids()
+    assert not (work / "fea").exists()
+    assert not [p.name for p in work.iterdir() if p.name.startswith(".fea")]
+
+
 def test_missing_ccx_is_named(c2_48_package, tmp_path, monkeypatch):
     _, _, man = c2_48_package
     model = write_fea_folder(tmp_path, man, FeaOptions(cell="C3D8", divisions=1, layers=1))
