@@ -25,6 +25,11 @@ results.  Measured on c2-48 (C3D8, 2 x 2 x 2): a share of 1e-5 converges in
 12 s; 1e-4 converges but the springs carry 12 % of the weight; 1e-6 and
 removing the springs in a second step (``*MODEL CHANGE``) end in "too many
 cutbacks", the contact states chattering between iterations.
+
+Limits, measured: linear cells only (C3D20R was still cutting back its
+increments after 10 min on c2-48, :data:`~fabshell.fea.options.CONTACT_CELL`);
+c2-192 (5,184 nodes) did not converge with any setting tried
+(docs/experiments.md), so contact is for small assemblies and single regions.
 """
 
 from __future__ import annotations
@@ -47,7 +52,6 @@ STABILIZATION_SHARE = 1e-5
 #: the step's increments: first, least and largest, as shares of the step
 INCREMENTS = (0.05, 1e-6, 0.25)
 MAX_INCREMENTS = 1000
-_SPRING_BASE = 10_000_000  # spring element numbers start above every cell's
 
 
 def contact_slope_pa_m(model: FeaModel) -> float:
