@@ -59,30 +59,32 @@ def contact_slope_pa_m(model: FeaModel) -> float:
     return CONTACT_SLOPE_PER_E * model.options.young_gpa * 1e9
 
 
-def stabilization_springs(model: FeaModel) -> tuple[np.ndarray, np.ndarray]:
-    """``(pairs (s, 2), stiffness (s,) N/m)``: each slave node not held by a support
-    (0-based) with the nearest node of its contact's master side."""
+def stabilization_springs(model: FeaModel) -> tuple[np.ndarray, float]:
+    """``(pairs (s, 2), stiffness N/m)``: each slave node not held by a support
+    (0-based) with the nearest node of its contact's master side, and the one
+    stiffness of every spring, ``STABILIZATION_SHARE * K`` x the slave sides'
+    mean area per node (over the springs)."""
     K = contact_slope_pa_m(model)
     held = np.zeros(len(model.mesh.nodes), bool)
     held[model.support_nodes] = True
     X = model.mesh.nodes
     quads = side_faces(model.corners)  # (n, 4, 4, 3): each side's four corners, in order
-    pairs, stiff = [], []
+    pairs, area_sum = [], 0.0
     for c in model.contacts:
-        slave = model.mesh.side_nodes(c.b, c.side_b)
-        slave = slave[~held[slave]]
+        side = model.mesh.side_nodes(c.b, c.side_b)
+        slave = side[~held[side]]
         master = model.mesh.side_nodes(c.a, c.side_a)
         if not len(slave) or not len(master):
             continue
         d = np.linalg.norm(X[slave, None, :] - X[None, master, :], axis=2)
         P = quads[c.b, c.side_b]
         area = 0.5 * np.linalg.norm(np.cross(P[2] - P[0], P[3] - P[1]))
-        per_node = area / len(model.mesh.side_nodes(c.b, c.side_b))
+        area_sum += len(slave) * area / len(side)
         pairs.append(np.column_stack([slave, master[np.argmin(d, axis=1)]]))
-        stiff.append(np.full(len(slave), STABILIZATION_SHARE * K * per_node))
     if not pairs:
-        return np.zeros((0, 2), np.int64), np.zeros(0)
-    return np.vstack(pairs), np.concatenate(stiff)
+        return np.zeros((0, 2), np.int64), 0.0
+    pairs = np.vstack(pairs)
+    return pairs, STABILIZATION_SHARE * K * area_sum / len(pairs)
 
 
 def contact_model_lines(model: FeaModel) -> tuple[list[str], list[str]]:
@@ -92,8 +94,7 @@ def contact_model_lines(model: FeaModel) -> tuple[list[str], list[str]]:
     reads a ``*SPRING`` only once the solid section is defined)."""
     K = contact_slope_pa_m(model)
     mu = model.options.friction
-    pairs, stiff = stabilization_springs(model)
-    k_s = float(stiff.mean()) if len(stiff) else 0.0
+    pairs, k_s = stabilization_springs(model)
     elements, sections = [], []
     number = len(model.mesh.cells) + 1
     for dof in (1, 2, 3) if len(pairs) else ():
@@ -128,9 +129,6 @@ def spring_share(model: FeaModel, displacement: np.ndarray) -> float:
     direction where it is largest: ``max_d sum_s k_s |u_a,d - u_b,d| / W`` for
     displacements ``(p, 3)`` m (an upper bound: the springs' forces summed as
     magnitudes)."""
-    pairs, stiff = stabilization_springs(model)
-    if not len(pairs):
-        return 0.0
-    k = float(stiff.mean())
+    pairs, k_s = stabilization_springs(model)
     du = np.abs(displacement[pairs[:, 0]] - displacement[pairs[:, 1]])
-    return float(k * du.sum(axis=0).max() / model.weight_n)
+    return float(k_s * du.sum(axis=0).max(initial=0.0) / model.weight_n)

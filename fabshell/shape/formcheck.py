@@ -1,6 +1,6 @@
 """Is the planar-quad shell still the form that was found?  (SPEC section 7, ``form_kept``.)
 
-Three checks, all NumPy on plain arrays, none doing I/O:
+Four checks, all NumPy on plain arrays, none doing I/O:
 
 * :func:`forced_to_ground` -- *before any work*: which vertices planar quads
   force onto the ground.  A face with three non-collinear vertices on the
