@@ -49,8 +49,10 @@ class Progress:
     def __call__(self, message: str) -> None:
         now = time.perf_counter()
         # iteration lines are many: the log keeps one per log_interval_s of each kind
-        # (a kind is the text before the first digit); a new kind is always logged
-        kind = re.split(r"\d", message, maxsplit=1)[0]
+        # (a kind is the text before the first digit, a bracketed clock such as the
+        # search's "[14 s of 120 s, ...]" left out, so that "k search: trying" is a
+        # kind of its own on a machine of any speed); a new kind is always logged
+        kind = re.split(r"\d", re.sub(r"\[[^\]]*\]", "", message), maxsplit=1)[0]
         _last_line[:] = [message]
         if kind != self._last_kind or now - self._last_log >= self.log_interval_s:
             self.log.append(f"{self._stamp()} {message}")

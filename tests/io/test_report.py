@@ -125,6 +125,20 @@ def test_progress_only_on_a_terminal_but_always_in_the_log():
     assert off.getvalue() == ""
 
 
+def test_log_thins_each_kind_of_line_not_the_search_clock():
+    # the search's clock ("[0 s of 120 s, ...]") is not part of a line's kind: a
+    # "trying" line right after a "symmetry orbits" line is a new kind and is kept
+    # however fast the machine (CI once ran c2-48's search inside one log interval)
+    p = Progress(enabled=False, log_interval_s=1e9)
+    p("k search [0 s of 120 s, 120 s left]: 12 symmetry orbits")
+    p("k search [0 s of 120 s, 120 s left]: trying 11 molds (merge): least squares step 1")
+    p("k search [0 s of 120 s, 120 s left]: trying 10 molds (merge): least squares step 1")
+    p("k search [0 s of 120 s, 120 s left]: trying 10 molds (merge): least squares step 2")
+    text = p.text()
+    assert "12 symmetry orbits" in text and "trying 11 molds" in text
+    assert "trying 10 molds" not in text  # the same kind inside the interval: thinned
+
+
 def test_run_log_in_the_package_and_quiet_stderr(c2_48_package):
     code, out, man = c2_48_package
     log = (out / "fabshell.log").read_text(encoding="utf-8")
