@@ -449,8 +449,9 @@ def _final_measure(planar: QuadMesh, x, a, bevels, params, search, design, occ, 
     surface and curves: ``(optimized mesh, MoldSet, Metrics, Joints, slot
     setbacks (k, 4) m)``."""
     from .cad.export import rejected_solids
-    from .elements.joints import set_back
-    from .elements.metrics import measure
+    from .elements.joints import contact_joints, set_back
+    from .elements.metrics import contacts, measure, vertex_pairs
+    from .elements.trims import node_trims
     from .params import BevelMode
 
     optimized = planar.with_vertices(x)
@@ -462,6 +463,21 @@ def _final_measure(planar: QuadMesh, x, a, bevels, params, search, design, occ, 
         f"joints: {params.joint_mm:g} mm nominal, mold edges set back "
         f"{setbacks.min() * 1e3:.2f}-{setbacks.max() * 1e3:.2f} mm",
     )
+    # elements meeting at a node only: their corners trimmed where they would cross
+    V = ms.elements.vertices
+    corner_pairs = vertex_pairs(optimized)
+    slot_trims = node_trims(
+        V, corner_pairs, a.corner_slot(), a.labels, a.k, params.tol_overlap_um * 1e-6
+    )
+    ms = replace(ms, corner_trims_m=slot_trims)
+    trims = ms.element_trims()
+    joints = contact_joints(V, contacts(optimized), corner_pairs, trims_m=trims)
+    if slot_trims.any():
+        call(
+            progress,
+            f"nodes: {np.count_nonzero(slot_trims)} mold corners trimmed, up to "
+            f"{slot_trims.max() * 1e3:.1f} mm",
+        )
     d = occ.vertex_distances(x)
     e = optimized.edges
     cen = x[optimized.faces].mean(axis=1)
@@ -482,11 +498,12 @@ def _final_measure(planar: QuadMesh, x, a, bevels, params, search, design, occ, 
         outline_only=search.mode is BevelMode.EXACT,
         joints_built_m=params.joint_mm * 1e-3,
         reference_turns=search.evaluator.ref_turns,
+        trims_m=trims,
     )
     # the NumPy checks are meant to accept only solids OCCT builds; where they and
     # OCCT disagree the package is not feasible (and the pipeline steps back),
     # rather than the export stopping on it
-    rejected = rejected_solids(ms.elements.vertices)
+    rejected = rejected_solids(ms.elements.vertices, trims)
     if rejected:
         call(progress, f"OCCT rejects {len(rejected)} element solids: {rejected[0][1]}")
         metrics = replace(metrics, occt_rejected=len(rejected))

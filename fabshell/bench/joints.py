@@ -74,6 +74,10 @@ def joints_one(name: str) -> dict:
         "common_cm3": common.value if common else None,
         "common_passed": bool(common.passed) if common else None,
         "nodes_pairs": j["nodes"]["pairs"],
+        "trimmed_mold_corners": j["nodes"].get("trimmed_mold_corners"),
+        "trimmed_element_corners": j["nodes"].get("trimmed_element_corners"),
+        "trim_max_mm": j["nodes"].get("trim_max_mm"),
+        "nodes_common_cm3": node_common.value if node_common else None,
         "nodes_overlapping": j["nodes"]["interpenetrating"],
         "nodes_depth_max_mm": j["nodes"]["depth_max_mm"],
         "nodes_common_note": node_common.note if node_common else "",
@@ -102,17 +106,21 @@ def bench_joints(cases=None, md: str | None = None, quiet: bool = False) -> int:
         "common of neighbours (`inspect + common s` minus `inspect s` is what the booleans "
         "cost). Gaps in mm over every contact's bearing region (median: of each contact's "
         "mean gap); bearing: the smallest fraction; body overlap: the separating-axis depth of "
-        "neighbours (<= 0: apart); nodes: pairs of elements meeting at a vertex only that "
-        "overlap there (reported, not mended). k without: the same run with the joints' "
+        "neighbours (<= 0: apart); nodes: the mold corners trimmed so that elements meeting "
+        "at a vertex only do not cross (element corners in brackets, the largest chamfer), "
+        "then the pairs still overlapping, their depth and OCCT's common of all such "
+        "pairs. k without: the same run with the joints' "
         "constraints off (`--tol-joint-open-mm 1000 --tol-bearing 0`), today's k before the "
         "search kept them. Polish: the widest joint (mm, measured on the solids before the "
         "setbacks, each with its minimax bevels) before and after nlopt, kept or not.",
         "",
         "| case | N | k | k without | verdict | run s | setback max mm | gap min | gap median | gap max | "
         "bearing min | neighbours overlapping | deepest mm | OCCT common of neighbours cm3 | "
-        "nodes overlapping | node depth mm | polish: widest joint before -> after | inspect s | "
+        "mold corners trimmed (element corners) | largest trim mm | nodes overlapping | "
+        "node depth mm | OCCT common at nodes cm3 | polish: widest joint before -> after | inspect s | "
         "inspect + common s |",
-        "|---|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|",
+        "|---|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+        "---:|---|---:|---:|",
     ]
     for r in rows:
         verdict = "feasible" if r["feasible"] else "FAILS " + ", ".join(r["failing"])
@@ -123,8 +131,11 @@ def bench_joints(cases=None, md: str | None = None, quiet: bool = False) -> int:
             f"{f(r['gap_median_mm'], '.3f')} | {f(r['gap_max_mm'], '.2f')} | "
             f"{f(r['bearing_min'], '.2f')} | {r['interpenetrating']} | "
             f"{f(r['depth_max_mm'], '.3f')} | {f(r['common_cm3'], '.3g')} | "
+            f"{f(r['trimmed_mold_corners'], 'd')} ({f(r['trimmed_element_corners'], 'd')}) | "
+            f"{f(r['trim_max_mm'], '.1f')} | "
             f"{r['nodes_overlapping']} of {r['nodes_pairs']} | "
-            f"{f(r['nodes_depth_max_mm'], '.1f')} | {f(r['polish_before'], '.3f')} -> "
+            f"{f(r['nodes_depth_max_mm'], '.3f')} | {f(r['nodes_common_cm3'], '.3g')} | "
+            f"{f(r['polish_before'], '.3f')} -> "
             f"{f(r['polish_after'], '.3f')} {kept} | {r['inspect_plain_s']:.1f} | "
             f"{r['inspect_full_s']:.1f} |"
         )

@@ -3,7 +3,8 @@
 Solids are built with OpenCascade from each element's 8 vertices: six faces
 on known planes (bottom, top, four sides) sharing their 12 edges, one
 shell, one solid -- planar faces by construction, checked by OCCT's
-analyser, volume compared with the NumPy volume (1e-9 relative).  Every
+analyser, volume compared with the NumPy volume (1e-9 relative).  A corner
+trimmed at a node (:mod:`fabshell.elements.trims`) adds its chamfer face.  Every
 file is in millimetres with the unit declared, so that it reads back at
 true size:
 
@@ -44,7 +45,7 @@ from OCP.Interface import Interface_Static
 from OCP.TopoDS import TopoDS, TopoDS_Compound, TopoDS_Shell, TopoDS_Solid
 
 from ..core.colours import cluster_colours
-from ..elements.metrics import HEXA_FACES, volumes
+from ..elements.trims import element_trims_m, mold_trims_m, solid_faces, solid_volumes
 from ..errors import BRepError, ExportError
 
 MM = 1000.0
@@ -57,15 +58,18 @@ def scale_mm(shape):
     return BRepBuilderAPI_Transform(shape, t, True).Shape()
 
 
-def make_solid(V: np.ndarray, element_id: str = "") -> TopoDS_Solid:
+def make_solid(V: np.ndarray, element_id: str = "", trims_m=None) -> TopoDS_Solid:
     """One solid from 8 vertices ``(8, 3)`` (bottom 0-3 counter-clockwise about the outward
-    normal, top 4-7 above them): six planar faces sharing their edges.
+    normal, top 4-7 above them): six planar faces sharing their edges; with corner
+    trims ``trims_m (4,)`` m (:mod:`fabshell.elements.trims`), the trimmed prism
+    (its top and bottom polygons, four sides and a chamfer per trimmed corner).
 
     Raises :class:`BRepError` naming the element if a face is not planar (more
     than 1e-7 m off its plane), OCCT cannot build it, or the solid is invalid.
     """
     V = np.asarray(V, float)
-    verts = [BRepBuilderAPI_MakeVertex(gp_Pnt(*map(float, p))).Vertex() for p in V]
+    points, faces = solid_faces(V, trims_m)
+    verts = [BRepBuilderAPI_MakeVertex(gp_Pnt(*map(float, p))).Vertex() for p in points]
     edges: dict[tuple[int, int], object] = {}
 
     def edge(a, b):
@@ -81,9 +85,12 @@ def make_solid(V: np.ndarray, element_id: str = "") -> TopoDS_Solid:
     builder = BRep_Builder()
     shell = TopoDS_Shell()
     builder.MakeShell(shell)
-    for fi, face in enumerate(HEXA_FACES):
-        P = V[face]
-        n = np.cross(P[2] - P[0], P[3] - P[1])
+    for fi, face in enumerate(faces):
+        P = points[face]
+        if len(face) == 4:  # (the hexahedron's faces: the normal as it always was)
+            n = np.cross(P[2] - P[0], P[3] - P[1])
+        else:  # Newell's normal of a polygon
+            n = np.cross(P, np.roll(P, -1, axis=0)).sum(axis=0)
         nn = np.linalg.norm(n)
         if nn <= 0:
             raise BRepError(f"element {element_id}: face {fi} is degenerate", element_id)
@@ -96,8 +103,8 @@ def make_solid(V: np.ndarray, element_id: str = "") -> TopoDS_Solid:
                 element_id,
             )
         w = BRepBuilderAPI_MakeWire()
-        for j in range(4):
-            w.Add(edge(int(face[j]), int(face[(j + 1) % 4])))
+        for j in range(len(face)):
+            w.Add(edge(int(face[j]), int(face[(j + 1) % len(face)])))
         if not w.IsDone():
             raise BRepError(f"element {element_id}: cannot close the wire of face {fi}", element_id)
         mf = BRepBuilderAPI_MakeFace(
@@ -113,7 +120,7 @@ def make_solid(V: np.ndarray, element_id: str = "") -> TopoDS_Solid:
     if not BRepCheck_Analyzer(solid).IsValid():
         raise BRepError(f"element {element_id}: OCCT's checker finds the solid invalid", element_id)
     vol = solid_volume(solid)
-    ref = float(volumes(V[None])[0])
+    ref = float(solid_volumes(V[None], None if trims_m is None else np.asarray(trims_m)[None])[0])
     if not (vol > 0 and abs(vol - ref) <= 1e-9 * abs(ref)):
         raise BRepError(
             f"element {element_id}: B-rep volume {vol:.12g} m3 differs from the vertex volume {ref:.12g} m3",
@@ -122,9 +129,10 @@ def make_solid(V: np.ndarray, element_id: str = "") -> TopoDS_Solid:
     return solid
 
 
-def rejected_solids(V: np.ndarray) -> list[tuple[int, str]]:
-    """The element solids ``V (N, 8, 3)`` that OCCT does not build as valid solids
-    (:func:`make_solid`): ``[(index, reason)]``, empty when all are valid.
+def rejected_solids(V: np.ndarray, trims_m=None) -> list[tuple[int, str]]:
+    """The element solids ``V (N, 8, 3)`` (with their corner trims ``(N, 4)`` m) that
+    OCCT does not build as valid solids (:func:`make_solid`): ``[(index, reason)]``,
+    empty when all are valid.
 
     The search's NumPy checks (folded faces, coincident vertices, darts) are
     meant to accept only what OCCT builds; this is the check that they did,
@@ -133,7 +141,7 @@ def rejected_solids(V: np.ndarray) -> list[tuple[int, str]]:
     bad = []
     for i, v in enumerate(np.asarray(V, float)):
         try:
-            make_solid(v, str(i))
+            make_solid(v, str(i), None if trims_m is None else trims_m[i])
         except BRepError as exc:
             bad.append((i, str(exc)))
     return bad
@@ -248,10 +256,13 @@ def build_solids(manifest: dict, progress=None) -> tuple[list, list]:
     els = manifest["elements"]
     for i, e in enumerate(els):
         V = np.vstack([e["bottom"], e["top"]])
-        out.append(make_solid(V, e["id"]))
+        out.append(make_solid(V, e["id"], element_trims_m(e)))
         if progress and (i + 1) % 200 == 0:
             call(progress, f"solids: {i + 1} of {len(els)}")
-    molds = [make_solid(np.array(c["mold_vertices"]), c["id"]) for c in manifest["clusters"]]
+    molds = [
+        make_solid(np.array(c["mold_vertices"]), c["id"], mold_trims_m(c))
+        for c in manifest["clusters"]
+    ]
     return out, molds
 
 

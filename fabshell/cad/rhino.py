@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.colours import cluster_colours
-from ..elements.metrics import HEXA_FACES
+from ..elements.trims import element_trims_m, mold_trims_m, solid_faces
 from ..errors import ExportError
 
 MM = 1000.0
@@ -52,19 +52,35 @@ def _rhino():
     return rhino3dm
 
 
-def brep_of_hexahedron(V_mm: np.ndarray, name: str = ""):
+def _quads(face: np.ndarray) -> list[np.ndarray]:
+    """A convex polygon's corner indices fanned into quads from its first corner, and a
+    triangle where one is left (a mesh face has 3 or 4 corners)."""
+    out, i = [], 1
+    while i + 2 < len(face):
+        out.append(face[[0, i, i + 1, i + 2]])
+        i += 2
+    if i + 1 < len(face):
+        out.append(face[[0, i, i + 1]])
+    return out
+
+
+def brep_of_hexahedron(V_mm: np.ndarray, name: str = "", trims_mm=None):
     """A closed, valid rhino3dm ``Brep`` of the element ``V_mm (8, 3)`` (bottom 0-3
-    counter-clockwise about the outward normal, top 4-7 above them), mm.
+    counter-clockwise about the outward normal, top 4-7 above them), mm, with its
+    corner trims ``trims_mm (4,)`` (:mod:`fabshell.elements.trims`; a trimmed
+    element's top and bottom polygons are each two or three coplanar faces).
 
     Raises :class:`ExportError` naming the element if OpenNURBS finds it invalid
     or open."""
     r3 = _rhino()
+    points, faces = solid_faces(np.asarray(V_mm, float), trims_mm)
+    quads = [q for f in faces for q in _quads(np.asarray(f))]
     m = r3.Mesh()
     m.Vertices.UseDoublePrecisionVertices = True
-    for p in np.asarray(V_mm, float):
+    for p in points:
         # AddPoint3d keeps doubles (Add rounds to single precision: 1e-4 mm at 6 m)
         m.Vertices.AddPoint3d(float(p[0]), float(p[1]), float(p[2]))
-    for f in HEXA_FACES:
+    for f in quads:
         m.Faces.AddFace(*map(int, f))
     b = r3.Brep.CreateFromMesh(m, False)
     if b is None:
@@ -75,12 +91,16 @@ def brep_of_hexahedron(V_mm: np.ndarray, name: str = ""):
         enc = dict(enc, data=base64.b64encode(data.replace(_UNSET, _ZERO)).decode("ascii"))
         b = r3.CommonObject.Decode(enc)
     ok, log = b.IsValidWithLog
-    if not ok or not b.IsSolid or len(b.Faces) != 6:
+    if not ok or not b.IsSolid or len(b.Faces) != len(quads):
         raise ExportError(
             f"element {name}: the Rhino polysurface is not a valid closed solid "
             f"({len(b.Faces)} faces; {log.strip() or 'not closed'})"
         )
     return b
+
+
+def _mm(trims_m):
+    return None if trims_m is None else trims_m * MM
 
 
 def _nurbs_surface(ds: dict):
@@ -168,7 +188,7 @@ def write_3dm(path: str | Path, manifest: dict, progress=None) -> int:
     index = {e["id"]: i for i, e in enumerate(elements)}
     for e, Ve in zip(elements, V, strict=True):
         f.Objects.AddBrep(
-            brep_of_hexahedron(Ve, e["id"]),
+            brep_of_hexahedron(Ve, e["id"], _mm(element_trims_m(e))),
             attributes(
                 e["id"], el_layer[e["cluster"]], mold=e["cluster"], flipped=e.get("flipped", False)
             ),
@@ -194,7 +214,7 @@ def write_3dm(path: str | Path, manifest: dict, progress=None) -> int:
     for i, (c, M) in enumerate(zip(clusters, masters, strict=True)):
         offset = np.array([lo[0] + (i + 0.5) * 1.25 * width, lo[1] - 1.0 * depth, 0.0])
         f.Objects.AddBrep(
-            brep_of_hexahedron(M + offset, c["id"]),
+            brep_of_hexahedron(M + offset, c["id"], _mm(mold_trims_m(c))),
             attributes(
                 c["id"],
                 mold_layer[c["id"]],

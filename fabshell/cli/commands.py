@@ -129,13 +129,12 @@ def cmd_run(args) -> int:
     print(f"k: {manifest['k_established']}")
     print(f"package: {out}")
     nodes = (manifest.get("joints") or {}).get("nodes") or {}
-    if nodes.get("interpenetrating"):
+    if nodes.get("trimmed_mold_corners"):
         print(
-            f"warning: {nodes['interpenetrating']} of {nodes['pairs']} pairs of elements that "
-            f"meet at a node only overlap there, the deepest {nodes['depth_max_mm']:.3g} mm "
-            "(their top corners; listed in manifest.json joints.nodes): trim those corners "
-            "before casting",
-            file=sys.stderr,
+            f"corners: {nodes['trimmed_mold_corners']} mold corners trimmed at nodes "
+            f"({nodes['trimmed_element_corners']} element corners, chamfers up to "
+            f"{nodes['trim_max_mm']:.1f} mm), so that elements meeting there do not "
+            "interpenetrate; drawings/ and molds.csv give them"
         )
     if not manifest["feasible"]:
         failing = ", ".join(manifest["failing"])
@@ -144,13 +143,7 @@ def cmd_run(args) -> int:
             raise ConvergenceError(
                 f"the search's answer (k = {manifest['k']}) met the tolerances it keeps, but "
                 f"the package fails {failing}"
-                + (
-                    f" ({j['interpenetrating']} pairs of neighbours overlap, the deepest "
-                    f"{j['depth_max_mm']:.3g} mm: an element's body inside its neighbour's, which "
-                    "no setback mends)"
-                    if "joints_overlap" in manifest["failing"] and j.get("depth_max_mm")
-                    else ""
-                )
+                + _overlap_note(j, manifest["failing"])
                 + f"; the package is written for inspection; failing: {failing}"
             )
         raise ConvergenceError(
@@ -158,6 +151,27 @@ def cmd_run(args) -> int:
             f"failing: {failing}"
         )
     return 0
+
+
+def _overlap_note(joints: dict, failing: list) -> str:
+    """What overlaps, for the message of a package that fails ``joints_overlap``."""
+    if "joints_overlap" not in failing:
+        return ""
+    parts = []
+    if joints.get("interpenetrating"):
+        parts.append(
+            f"{joints['interpenetrating']} pairs of neighbours overlap, the deepest "
+            f"{joints['depth_max_mm']:.3g} mm: an element's body inside its neighbour's, which "
+            "no setback mends"
+        )
+    nodes = joints.get("nodes") or {}
+    if nodes.get("interpenetrating"):
+        parts.append(
+            f"{nodes['interpenetrating']} pairs of elements meeting at a node only overlap, the "
+            f"deepest {nodes['depth_max_mm']:.3g} mm, which no corner trim within a quarter of "
+            "the edge (or none, at a dart's corner) keeps apart (manifest.json joints.nodes)"
+        )
+    return f" ({'; '.join(parts)})" if parts else ""
 
 
 def cmd_export(args) -> int:

@@ -46,6 +46,11 @@ class Assignment:
         """``(N, 4)``: vertex ids of each face in slot order."""
         return np.take_along_axis(faces, self.perm, axis=1)
 
+    def corner_slot(self) -> np.ndarray:
+        """``(N, 4)``: the mold vertex slot that face vertex j is (its vertical edge is the
+        mold's vertical edge of that slot, flipped or not)."""
+        return np.argsort(self.perm, axis=1)
+
     def side_slot(self) -> np.ndarray:
         """``(N, 4)``: the mold edge (slot a -> a + 1) that face side j (vertex j -> j+1) is."""
         inv = np.argsort(self.perm, axis=1)  # face vertex -> slot

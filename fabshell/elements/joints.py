@@ -50,12 +50,14 @@ class Joints:
         return np.minimum(self.bearing_a, self.bearing_b)
 
     def overlapping(self, tol_m: float) -> bool:
-        """Whether any two neighbours overlap by more than ``tol_m``: a gap below
-        ``-tol_m`` or their bodies deeper than ``tol_m`` (the ``joints_overlap``
-        criterion of the package)."""
+        """Whether any two elements overlap by more than ``tol_m``: a gap below
+        ``-tol_m``, neighbours' bodies deeper than ``tol_m``, or two elements that
+        meet at a node only (trimmed there) deeper than ``tol_m`` (the
+        ``joints_overlap`` criterion of the package)."""
         has = ~np.isnan(self.gap_min_m)
         deep = self.depth_m is not None and bool(np.any(self.depth_m > tol_m))
-        return bool(has.any() and np.min(self.gap_min_m[has]) < -tol_m) or deep
+        nodes = self.corner_depth_m is not None and bool(np.any(self.corner_depth_m > tol_m))
+        return bool(has.any() and np.min(self.gap_min_m[has]) < -tol_m) or deep or nodes
 
 
 def side_faces(V: np.ndarray) -> np.ndarray:
@@ -164,22 +166,31 @@ def contact_joints(
     pairs: np.ndarray,
     corner_pairs: np.ndarray | None = None,
     bodies: bool = True,
+    trims_m: np.ndarray | None = None,
 ) -> Joints:
     """The joints of the contacts ``pairs (c, 4)`` ``(element a, side a, element b,
     side b)`` between the elements ``V (N, 8, 3)`` (bottom counter-clockwise about
     the outward normal, so every side face's winding points out of its solid),
     and how deep the elements of ``corner_pairs (p, 4)`` ``(element a, corner a,
     element b, corner b)``, which meet at a vertex only, interpenetrate.
-    ``bodies=False``: the side faces only (no ``depth_m``, a tenth of the time)."""
+    ``bodies=False``: the side faces only (no ``depth_m``, a tenth of the time).
+    ``trims_m (N, 4)``: the elements' corner trims (:mod:`fabshell.elements.trims`):
+    the side faces and the nodes measured as trimmed (the contacts' bodies as
+    untrimmed, which overlap at least as much)."""
+    from .trims import node_depths, trimmed_points, trimmed_side_faces
+
     V = np.asarray(V, float)
     pairs = np.asarray(pairs).reshape(-1, 4)
-    S = side_faces(V)
+    S = side_faces(V) if trims_m is None else trimmed_side_faces(trimmed_points(V, trims_m))
     g0, g1, area, frac_a, frac_b = face_joints(
         S[pairs[:, 0], pairs[:, 1]], S[pairs[:, 2], pairs[:, 3]]
     )
     depth = body_depths(V, pairs[:, 0], pairs[:, 2]) if len(pairs) and bodies else None
     cp = np.zeros((0, 4), np.int64) if corner_pairs is None else np.asarray(corner_pairs)
-    corner = body_depths(V, cp[:, 0], cp[:, 2]) if len(cp) else np.zeros(0)
+    if trims_m is None:
+        corner = body_depths(V, cp[:, 0], cp[:, 2]) if len(cp) else np.zeros(0)
+    else:
+        corner = node_depths(V, trims_m, cp)
     return Joints(g0, g1, frac_a, frac_b, area, depth, corner)
 
 

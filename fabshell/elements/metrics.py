@@ -437,6 +437,7 @@ def measure(
     outline_only: bool = False,
     joints_built_m: float = 0.0,
     reference_turns: np.ndarray | None = None,
+    trims_m: np.ndarray | None = None,
 ) -> Metrics:
     """All metrics from the final geometry.
 
@@ -453,7 +454,8 @@ def measure(
     smallest :func:`corner_turns` after planarization (None: every face convex).  ``joints_built_m``: the nominal joint
     the element solids already leave (their setbacks; 0 for solids built
     without): the joints are measured beyond it
-    (:func:`~fabshell.elements.joints.joints_open`).
+    (:func:`~fabshell.elements.joints.joints_open`); ``trims_m (N, 4)``: the
+    elements' corner trims, which the joints' bearing is measured with.
     """
     from .joints import contact_joints, joints_open
 
@@ -475,7 +477,7 @@ def measure(
         reference_turns,
     )
     tol = tolerances
-    J = contact_joints(V, pairs, bodies=False)
+    J = contact_joints(V, pairs, bodies=False, trims_m=trims_m)
     opened = joints_open(J, pairs, assignment, joints_built_m)
     has = ~np.isnan(opened)
     return Metrics(

@@ -34,9 +34,19 @@ class MoldSet:
     transforms: np.ndarray
     assignment: Assignment
     bevel_mode: BevelMode
+    corner_trims_m: np.ndarray | None = None
 
     def element_vertices_in_mold_order(self) -> np.ndarray:
         return self.assignment.to_mold_order(self.elements.vertices)
+
+    def element_trims(self) -> np.ndarray:
+        """``(N, 4)`` the trim of each element corner (face order), m."""
+        from .trims import element_trims
+
+        a = self.assignment
+        if self.corner_trims_m is None:
+            return np.zeros((len(a.labels), 4))
+        return element_trims(self.corner_trims_m, a.corner_slot(), a.labels)
 
 
 def face_bevels(

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..elements.metrics import volumes
+from ..elements.trims import bottom_area, mold_trims_m, solid_volumes
 from ..errors import InspectionError
 
 COLUMNS = (
@@ -37,9 +37,9 @@ def write_bom(path: Path, manifest: dict, density_kg_m3: float) -> None:
         w.writerow(list(COLUMNS))
         for c in manifest["clusters"]:
             V = np.array(c["mold_vertices"])
-            B = V[:4]
-            area = 0.5 * np.linalg.norm(np.cross(B[2] - B[0], B[3] - B[1]))
-            vol = float(volumes(V[None])[0])
+            trims = mold_trims_m(c)
+            area = bottom_area(V, trims)  # the bottom face, its corners trimmed
+            vol = float(solid_volumes(V[None], None if trims is None else trims[None])[0])
             n = c["count"]
             w.writerow(
                 [

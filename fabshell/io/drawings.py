@@ -43,7 +43,10 @@ def mirror_images(manifest: dict) -> dict[str, tuple[str, float]]:
     M = np.array([c["mold_vertices"] for c in clusters], float)
     tol_m = 1e-3 * float(manifest["tolerances_used"]["congruence_mm"])
     out = {}
+    trimmed = [any(t > 0 for t in c.get("corner_trims_mm") or []) for c in clusters]
     for i, j, err in mirror_pairs(M, tol_m):
+        if trimmed[i] or trimmed[j]:  # (their chamfers are not compared: not called mirrors)
+            continue
         out.setdefault(clusters[i]["id"], (clusters[j]["id"], err))
         out.setdefault(clusters[j]["id"], (clusters[i]["id"], err))
     return out
@@ -106,10 +109,24 @@ def _draw_mold(msp, c: dict, M: np.ndarray, d: MoldDimensions, i: int, mirror) -
                     dxfattribs={"layer": "DIMENSIONS"},
                 ).render()
 
+    trims = np.asarray(c.get("corner_trims_mm") or [0.0] * 4, float)
+
+    def chamfers(P2):
+        # a trimmed corner: the cut across it, trims[j] mm along both edges (the
+        # molds' dimensions are the untrimmed corners', where the edges meet)
+        for j in np.flatnonzero(trims > 0):
+            c0 = P2[j]
+            ends = [
+                c0 + trims[j] * (P2[n] - c0) / np.linalg.norm(P2[n] - c0)
+                for n in ((j - 1) % 4, (j + 1) % 4)
+            ]
+            msp.add_line(tuple(ends[0]), tuple(ends[1]), dxfattribs={"layer": "TRIMS"})
+
     B2, T2 = d.bottom_shape_m[i], d.top_shape_m[i]
     x0 = 0.0
     Pb = quad(B2, "BOTTOM", np.array([x0, 0.0]))
     dims(Pb)
+    chamfers(Pb)
     text = msp.add_text
     text("bottom face (true shape)", height=h, dxfattribs={"layer": "TEXT"}).set_placement(
         (x0, -6 * h)
@@ -117,6 +134,7 @@ def _draw_mold(msp, c: dict, M: np.ndarray, d: MoldDimensions, i: int, mirror) -
     x0 += float(np.ptp(Pb[:, 0])) + gap
     Pt = quad(T2, "TOP", np.array([x0 - T2[:, 0].min() * MM, 0.0]))
     dims(Pt)
+    chamfers(Pt)
     text("top face (true shape)", height=h, dxfattribs={"layer": "TEXT"}).set_placement(
         (x0, -6 * h)
     )
@@ -135,6 +153,12 @@ def _draw_mold(msp, c: dict, M: np.ndarray, d: MoldDimensions, i: int, mirror) -
     )
     if mirror is not None:
         title += f"; mirror image of {mirror[0]} (within {mirror[1] * MM:.3f} mm)"
+    if trims.any():
+        title += (
+            "; corners "
+            + ", ".join(f"{j}: chamfer {trims[j]:.1f}" for j in np.flatnonzero(trims > 0))
+            + " mm along both edges, full height (layer TRIMS)"
+        )
     text(title, height=1.5 * h, dxfattribs={"layer": "TEXT"}).set_placement(
         (0.0, float(max(Pb[:, 1].max(), Pt[:, 1].max())) + 6 * h)
     )
@@ -154,7 +178,7 @@ def write_drawings(folder: str | Path, manifest: dict, progress=None) -> dict:
     d = mold_dimensions(M)
     mirrors = mirror_images(manifest)
     call(progress, f"drawings: {len(clusters)} molds")
-    layers = {"BOTTOM": 7, "TOP": 5, "SIDES": 3, "DIMENSIONS": 1, "TEXT": 7}
+    layers = {"BOTTOM": 7, "TOP": 5, "SIDES": 3, "DIMENSIONS": 1, "TEXT": 7, "TRIMS": 6}
     for i, c in enumerate(clusters):
         doc = new_dxf(ezdxf.units.MM, layers)
         _draw_mold(doc.modelspace(), c, M[i], d, i, mirrors.get(c["id"]))
@@ -175,6 +199,8 @@ TABLE_COLUMNS = (
     + [f"top_angle_{j}_deg" for j in range(4)]
     + [f"bevel_{j}_deg" for j in range(4)]
     + ["height_mm", "mirror_of"]
+    # the chamfer at each mold corner (elements.trims; 0: none), mm along both edges
+    + [f"corner_trim_{j}_mm" for j in range(4)]
 )
 
 
@@ -196,6 +222,7 @@ def write_dimension_table(path: Path, manifest: dict, d: MoldDimensions, mirrors
                 + deg(d.top_angles_deg[i])
                 + deg(d.bevels_deg[i])
                 + [f"{d.height_m[i] * MM:.2f}", mirrors.get(c["id"], ("",))[0]]
+                + [f"{v:.2f}" for v in c.get("corner_trims_mm") or [0.0] * 4]
             )
 
 
@@ -265,6 +292,20 @@ def summary_lines(man: dict) -> list[str]:
             + " / ".join(f"{v:.2f}" for v in d.bevels_deg[i])
             + f" | {mirrors.get(c['id'], ('-',))[0]} |"
         )
+    trimmed = [
+        f"{c['id']} corner{'s' if np.count_nonzero(np.asarray(c['corner_trims_mm']) > 0) > 1 else ''} "
+        + ", ".join(f"{j} {t:.1f}" for j, t in enumerate(c["corner_trims_mm"]) if t > 0)
+        for c in man["clusters"]
+        if any(t > 0 for t in c.get("corner_trims_mm") or [])
+    ]
+    if trimmed:
+        lines += [
+            "",
+            "Corners trimmed at nodes (a full-height chamfer, mm along both edges from the "
+            "corner, so that elements meeting there at a vertex only do not interpenetrate): "
+            + "; ".join(trimmed)
+            + ".",
+        ]
     lines += [
         "",
         (

@@ -5,13 +5,14 @@ glTF is in metres with +Y up: a point (x, y, z) of the plan (z up) is written
 as (x, z, -y).  The scene holds one node per mold (``M01`` ...), each with one
 child per element (``E0001`` ..., ``extras.mold``), whose mesh is the element's
 six planar faces as 12 triangles with flat normals (24 vertices, float32: 4 µm
-at 50 m from the origin), in its mold's colour (the colours of
+at 50 m from the origin; a corner trimmed at a node adds its chamfer and
+fans its top and bottom polygons), in its mold's colour (the colours of
 ``assembly.step`` and the reports; one material per mold).  The triangles
 are the element's own (not its mold's placed copy), so the file shows the
 shell as built, to the congruence error.
 
-I/O only: the elements' corners are the manifest's; the faces and their
-outward order are :data:`fabshell.elements.metrics.HEXA_FACES`.
+I/O only: the elements' corners and trims are the manifest's; the faces and
+their outward order are :func:`fabshell.elements.trims.solid_faces`.
 """
 
 from __future__ import annotations
@@ -23,26 +24,28 @@ from pathlib import Path
 import numpy as np
 
 from ..core.colours import cluster_colours
-from ..elements.metrics import HEXA_FACES
+from ..elements.trims import element_trims_m, solid_faces
 
 _FLOAT, _USHORT = 5126, 5123
 _ARRAY, _ELEMENTS = 34962, 34963
-# each face's quad (a, b, c, d) as triangles (a, b, c), (a, c, d)
-_TRIANGLES = np.array([[0, 1, 2], [0, 2, 3]])
 
 
-def element_triangles(V: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Flat-shaded triangles of hexahedra ``V (N, 8, 3)``: ``(positions (N, 24, 3),
-    normals (N, 24, 3), indices (36,))``, the indices into each element's 24
-    vertices (the same for every element), the normals each face's unit
-    outward normal (Newell's: the faces are planar)."""
-    Q = V[:, HEXA_FACES]  # (N, 6, 4, 3)
-    n = np.cross(Q[:, :, 2] - Q[:, :, 0], Q[:, :, 3] - Q[:, :, 1])
-    n /= np.linalg.norm(n, axis=-1, keepdims=True)
-    positions = Q.reshape(len(V), 24, 3)
-    normals = np.repeat(n, 4, axis=1)
-    indices = (np.arange(6)[:, None, None] * 4 + _TRIANGLES[None]).ravel()
-    return positions, normals, indices
+def element_triangles(points: np.ndarray, faces) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Flat-shaded triangles of one element, its ``points (m, 3)`` and outward
+    ``faces`` (index arrays: :func:`fabshell.elements.trims.solid_faces`):
+    ``(positions (v, 3), normals (v, 3), indices (t * 3,))``, each face's corners
+    once with its unit outward normal (Newell's: the faces are planar) and fanned
+    into triangles from its first corner.  A hexahedron is 24 positions and 12
+    triangles."""
+    pos, nrm, idx = [], [], []
+    for f in faces:
+        Q = points[f]
+        n = np.cross(Q, np.roll(Q, -1, axis=0)).sum(axis=0)
+        base = sum(len(q) for q in pos)
+        pos.append(Q)
+        nrm.append(np.repeat((n / np.linalg.norm(n))[None], len(f), axis=0))
+        idx += [(base, base + i, base + i + 1) for i in range(1, len(f) - 1)]
+    return np.vstack(pos), np.vstack(nrm), np.array(idx, np.int64).ravel()
 
 
 def _y_up(P: np.ndarray) -> np.ndarray:
@@ -54,52 +57,82 @@ def write_glb(path: str | Path, manifest: dict) -> int:
     """Write ``assembly.glb`` of a package's ``manifest``; returns its size in bytes."""
     elements = manifest["elements"]
     clusters = manifest["clusters"]
-    V = np.array([np.vstack([e["bottom"], e["top"]]) for e in elements], float)
-    P, Nrm, idx = element_triangles(V)
-    P = _y_up(P).astype(np.float32)
-    Nrm = _y_up(Nrm).astype(np.float32)
     n_el = len(elements)
-    idx_bytes = idx.astype(np.uint16).tobytes()
-    idx_len = (len(idx_bytes) + 3) // 4 * 4
-    blob = idx_bytes.ljust(idx_len, b"\0") + P.tobytes() + Nrm.tobytes()
-    stride = 24 * 12  # one element's positions (or normals), bytes
+    tris = [
+        element_triangles(*solid_faces(np.vstack([e["bottom"], e["top"]]), element_trims_m(e)))
+        for e in elements
+    ]
+    # one index list per distinct face layout (every untrimmed element shares one)
+    layouts: dict[bytes, int] = {}
+    idx_parts, idx_counts, idx_of = [], [], []
+    for _, _, idx in tris:
+        key = idx.astype(np.uint16).tobytes()
+        if key not in layouts:
+            layouts[key] = len(idx_parts)
+            idx_parts.append(key.ljust((len(key) + 3) // 4 * 4, b"\0"))  # 4-byte aligned
+            idx_counts.append(len(idx))
+        idx_of.append(layouts[key])
+    idx_bytes = b"".join(idx_parts)
+    P = [_y_up(p).astype(np.float32) for p, _, _ in tris]
+    Nrm = [_y_up(n).astype(np.float32) for _, n, _ in tris]
+    pos_bytes = b"".join(p.tobytes() for p in P)
+    blob = idx_bytes + pos_bytes + b"".join(n.tobytes() for n in Nrm)
     views = [
         {"buffer": 0, "byteOffset": 0, "byteLength": len(idx_bytes), "target": _ELEMENTS},
-        {"buffer": 0, "byteOffset": idx_len, "byteLength": P.nbytes, "target": _ARRAY},
-        {"buffer": 0, "byteOffset": idx_len + P.nbytes, "byteLength": Nrm.nbytes, "target": _ARRAY},
+        {"buffer": 0, "byteOffset": len(idx_bytes), "byteLength": len(pos_bytes), "target": _ARRAY},
+        {
+            "buffer": 0,
+            "byteOffset": len(idx_bytes) + len(pos_bytes),
+            "byteLength": len(pos_bytes),
+            "target": _ARRAY,
+        },
     ]
-    accessors = [{"bufferView": 0, "componentType": _USHORT, "count": len(idx), "type": "SCALAR"}]
-    lo, hi = P.min(axis=1), P.max(axis=1)
+    accessors = []
+    offset = 0
+    for part, count in zip(idx_parts, idx_counts, strict=True):
+        accessors.append(
+            {
+                "bufferView": 0,
+                "byteOffset": offset,
+                "componentType": _USHORT,
+                "count": count,
+                "type": "SCALAR",
+            }
+        )
+        offset += len(part)
+    first = len(accessors)
     meshes, nodes = [], []
     mold_index = {c["id"]: i for i, c in enumerate(clusters)}
+    offset = 0
     for i, e in enumerate(elements):
         accessors.append(
             {
                 "bufferView": 1,
-                "byteOffset": i * stride,
+                "byteOffset": offset,
                 "componentType": _FLOAT,
-                "count": 24,
+                "count": len(P[i]),
                 "type": "VEC3",
-                "min": lo[i].tolist(),
-                "max": hi[i].tolist(),
+                "min": P[i].min(axis=0).tolist(),
+                "max": P[i].max(axis=0).tolist(),
             }
         )
         accessors.append(
             {
                 "bufferView": 2,
-                "byteOffset": i * stride,
+                "byteOffset": offset,
                 "componentType": _FLOAT,
-                "count": 24,
+                "count": len(P[i]),
                 "type": "VEC3",
             }
         )
+        offset += P[i].nbytes
         meshes.append(
             {
                 "name": e["id"],
                 "primitives": [
                     {
-                        "attributes": {"POSITION": 1 + 2 * i, "NORMAL": 2 + 2 * i},
-                        "indices": 0,
+                        "attributes": {"POSITION": first + 2 * i, "NORMAL": first + 1 + 2 * i},
+                        "indices": idx_of[i],
                         "material": mold_index[e["cluster"]],
                     }
                 ],

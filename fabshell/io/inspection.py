@@ -16,10 +16,37 @@ from pathlib import Path
 
 import numpy as np
 
+from ..elements.trims import (
+    TRIMMED_FACES,
+    element_trims_m,
+    mold_trims_m,
+    nominal_corners,
+    polyhedron,
+    solid_volumes,
+    trimmed_points,
+)
 from ..errors import InspectionError
 from .manifest import load_manifest
 
 MM = 1e-3  # metres per millimetre
+
+
+@dataclass(frozen=True)
+class BRepRead:
+    """The element solids of ``assembly.step`` as read back, by element id, metres:
+    ``vertices`` the 8 corners ``(8, 3)`` in the manifest's order (a trimmed
+    corner found again from its edges, elements.trims.nominal_corners),
+    ``points`` the 16 trimmed points ``(16, 3)`` (elements.trims.trimmed_points;
+    an untrimmed corner twice), ``faces`` per solid ``[(normal, point, vertices)]``
+    (only for solids whose vertices are the manifest's)."""
+
+    vertices: dict
+    points: dict
+    faces: dict
+
+    def trims_m(self, name: str) -> np.ndarray:
+        """``(4,)`` the corner trims of solid ``name`` measured on its B-rep points."""
+        return measured_trims(self.points[name])
 
 
 @dataclass
@@ -151,21 +178,22 @@ def inspect_package(
         assembly, solids = None, []
     ins.seconds["read_step"] = time.perf_counter() - t0
     t = time.perf_counter()
-    brep_vertices, brep_faces = _check_solids(ins, solids, els)
+    brep = _check_solids(ins, solids, els)
+    brep_vertices, brep_faces = brep.vertices, brep.faces
     ins.seconds["solids"] = time.perf_counter() - t
     t = time.perf_counter()
     call(progress, "inspect: molds")
-    mold_volumes = _check_molds(ins, folder, man, els, brep_vertices)
+    mold_volumes = _check_molds(ins, folder, man, els, brep)
     ins.seconds["molds"] = time.perf_counter() - t
     t = time.perf_counter()
-    _check_contacts(ins, man, els, brep_vertices, brep_faces)
+    _check_contacts(ins, man, els, brep.points, brep_faces)
     ins.seconds["contacts"] = time.perf_counter() - t
     if man.get("joints"):
         t = time.perf_counter()
         call(progress, "inspect: joints")
         from .inspection_joints import _check_joints
 
-        _check_joints(ins, folder, man, brep_vertices, brep_faces, assembly if overlaps else None)
+        _check_joints(ins, folder, man, brep, assembly if overlaps else None)
         ins.seconds["joints"] = time.perf_counter() - t
     t = time.perf_counter()
     call(progress, "inspect: surface")
@@ -221,17 +249,15 @@ def inspect_package(
 
 
 def _check_solids(ins: Inspection, solids: list, els: dict) -> tuple[dict, dict]:
-    """One valid named solid per element, with the manifest's volume and vertices:
-    ``(B-rep vertices (8, 3) m per element, B-rep faces per element)``.
+    """One valid named solid per element, with the manifest's volume and vertices
+    (its corners trimmed as the manifest says): a :class:`BRepRead`.
 
     An element whose solid's vertices are not the manifest's (beyond 1e-6 m) is
     named with its error; its vertices (each the nearest to the manifest's) still
     go to the congruence check, so the error shows there too.
     """
-    from ..elements.metrics import volumes
-
     if not solids:
-        return {}, {}
+        return BRepRead({}, {}, {})
     names = [sr.name for sr in solids]
     missing = sorted(set(els) - set(names))
     unknown = sorted(set(names) - set(els))
@@ -254,6 +280,7 @@ def _check_solids(ins: Inspection, solids: list, els: dict) -> tuple[dict, dict]
     invalid, vol_bad, vol_err = [], [], 0.0
     mismatch: dict[str, float] = {}
     brep_vertices: dict[str, np.ndarray] = {}
+    brep_points: dict[str, np.ndarray] = {}
     brep_faces = {}
     for sr in solids:
         name = sr.name
@@ -263,16 +290,17 @@ def _check_solids(ins: Inspection, solids: list, els: dict) -> tuple[dict, dict]
             invalid.append(name)
         e = els[name]
         V = np.vstack([e["bottom"], e["top"]])
-        ref = float(volumes(V[None])[0])
+        trims = element_trims_m(e)
+        ref = float(solid_volumes(V[None], None if trims is None else trims[None])[0])
         vol = sr.volume_mm3 * MM**3
         err = abs(vol - ref) / ref
         vol_err = max(vol_err, err)
         if err > 1e-6 or vol <= 0:
             vol_bad.append(name)
-        P = sr.vertices_mm * MM
-        idx, dist = _nearest(P, V)
-        brep_vertices[name] = P[idx]  # in the manifest's vertex order
-        if dist > 1e-6 or len(P) != 8 or len(set(idx.tolist())) != 8:
+        points, dist, same = _solid_points(sr.vertices_mm * MM, V, trims)
+        brep_points[name] = points
+        brep_vertices[name] = nominal_corners(points[None])[0]  # the manifest's vertex order
+        if not same:
             mismatch[name] = dist
             continue
         if sr.faces is None:
@@ -310,14 +338,51 @@ def _check_solids(ins: Inspection, solids: list, els: dict) -> tuple[dict, dict]
             ", ".join(vol_bad[:5]),
         )
     )
-    return brep_vertices, brep_faces
+    return BRepRead(brep_vertices, brep_points, brep_faces)
 
 
-def _check_molds(
-    ins: Inspection, folder: Path, man: dict, els: dict, brep_vertices: dict
-) -> dict[str, float]:
+def _solid_points(
+    P: np.ndarray, V: np.ndarray, trims_m: np.ndarray | None
+) -> tuple[np.ndarray, float, bool]:
+    """A solid's B-rep vertices ``P (m, 3)`` against the manifest's element ``V (8, 3)``
+    with its corner trims: ``(the B-rep vertex nearest each of the 16 trimmed points
+    (elements.trims.trimmed_points), the largest distance, whether the solid has
+    exactly the expected vertices within 1e-6 m)``."""
+    T = np.zeros((1, 4)) if trims_m is None else np.asarray(trims_m, float)[None]
+    expected = trimmed_points(V[None], T)[0]
+    n_distinct = len(polyhedron(expected)[0])
+    idx, dist = _nearest(P, expected)
+    same = dist <= 1e-6 and len(P) == n_distinct and len(set(idx.tolist())) == n_distinct
+    return P[idx], dist, same
+
+
+def measured_trims(points: np.ndarray) -> np.ndarray:
+    """``(4,)``: each corner's trim, m, measured on a solid's 16 trimmed points (as
+    :func:`_solid_points` orders them): from the corner found again from its edges
+    to the cut's point on edge j at the bottom."""
+    corners = nominal_corners(points[None])[0]
+    return np.linalg.norm(points[1:8:2] - corners[:4], axis=1)
+
+
+def _in_mold_order(points: np.ndarray, order, flipped: bool) -> np.ndarray:
+    """An element's 16 trimmed points ``(16, 3)`` (:func:`_solid_points`) in its mold's
+    order: mold corner j is element corner ``order[j]``, top and bottom swapped for a
+    flipped element, and each corner's two cut points swapped where the element runs
+    round the other way (its ``a`` point, towards corner j - 1, is the mold's ``b``)."""
+    order = np.asarray(order)
+    same_way = (order[1] - order[0]) % 4 == 1
+    first, second = (0, 1) if same_way else (1, 0)
+    rings = []
+    for ring in (points[:8], points[8:]):
+        rings.append(np.stack([ring[2 * order + first], ring[2 * order + second]], axis=1))
+    bottom, top = (r.reshape(8, 3) for r in rings)
+    return np.vstack([top, bottom] if flipped else [bottom, top])
+
+
+def _check_molds(ins: Inspection, folder: Path, man: dict, els: dict, brep) -> dict[str, float]:
     """Every mold file one valid solid with the manifest's mold vertices; every element
-    congruent to its mold (B-rep vertices): ``{mold id: B-rep volume m^3}``."""
+    congruent to its mold (B-rep vertices, its trimmed corners' cut points among
+    them): ``{mold id: B-rep volume m^3}``."""
     from ..cad.read import read_step_solids
 
     worst = 0.0
@@ -325,6 +390,7 @@ def _check_molds(
     mismatch: dict[str, float] = {}
     unmeasured: list[str] = []
     mold_volumes: dict[str, float] = {}
+    worst_cut: tuple[str | None, float] = (None, 0.0)
     for c in man["clusters"]:
         try:
             ms = read_step_solids(folder / c["mold_file"], faces=False)
@@ -340,21 +406,27 @@ def _check_molds(
                 unmeasured += c["members"]
                 continue
         mold_volumes[c["id"]] = ms[0].volume_mm3 * MM**3
-        M = np.array(c["mold_vertices"])
-        Pm = ms[0].vertices_mm * MM
-        im, dist = _nearest(Pm, M)
-        if dist > 1e-6 or len(Pm) != 8:
+        points, dist, same = _solid_points(
+            ms[0].vertices_mm * MM, np.array(c["mold_vertices"]), mold_trims_m(c)
+        )
+        if not same:
             mismatch[c["id"]] = dist
-        M = Pm[im]
+        M = nominal_corners(points[None])[0]
         for eid in c["members"]:
-            if eid not in brep_vertices:
+            if eid not in brep.points:
                 unmeasured.append(eid)
                 continue
-            V = brep_vertices[eid]
-            order = els[eid]["mold_vertex_of"]
+            e = els[eid]
+            # the corners (as the run measures the congruence), a trimmed one found
+            # again from its edges; and every point of the solid, the cuts included
+            V = brep.vertices[eid]
+            order = e["mold_vertex_of"]
             b, tp = V[:4][order], V[4:][order]
-            target = np.vstack([tp, b]) if els[eid].get("flipped") else np.vstack([b, tp])
+            target = np.vstack([tp, b]) if e.get("flipped") else np.vstack([b, tp])
             worst = max(worst, _kabsch_error(M, target))
+            cuts = _kabsch_error(points, _in_mold_order(brep.points[eid], order, e.get("flipped")))
+            if cuts > worst_cut[1]:
+                worst_cut = (eid, cuts)
     ins.checks.append(
         Check(
             "mold files: one valid solid each",
@@ -380,6 +452,10 @@ def _check_molds(
         worst * 1e3,
         man["metrics"]["congruence_error_mm"],
     )
+    tol = man["metrics"]["congruence_error_mm"]["tolerance"]
+    if worst_cut[0] is not None and tol is not None and worst_cut[1] * 1e3 > tol:
+        row.passed = False
+        row.note = f"{worst_cut[0]}: a vertex {worst_cut[1] * 1e3:.3g} mm from its mold's"
     if unmeasured:  # an element that could not be measured is not congruent by default
         row.passed = False
         row.note = f"{len(unmeasured)} elements not measured: {', '.join(sorted(unmeasured)[:5])}"
@@ -387,7 +463,7 @@ def _check_molds(
     return mold_volumes
 
 
-def _check_contacts(ins: Inspection, man: dict, els: dict, brep_vertices: dict, brep_faces: dict):
+def _check_contacts(ins: Inspection, man: dict, els: dict, brep_points: dict, brep_faces: dict):
     """Facing deviation and joint gaps from the side faces read back."""
     worst_f = 0.0
     tau = man["thickness_m"]
@@ -400,8 +476,8 @@ def _check_contacts(ins: Inspection, man: dict, els: dict, brep_vertices: dict, 
                 unmeasured.add(f"{eid}/{nb}")
                 continue
             k = els[nb]["neighbors"].index(eid)
-            na = _side_normal(brep_faces[eid], brep_vertices[eid], j)
-            nbn = _side_normal(brep_faces[nb], brep_vertices[nb], k)
+            na = _side_normal(brep_faces[eid], brep_points[eid], j)
+            nbn = _side_normal(brep_faces[nb], brep_points[nb], k)
             ang = float(np.arctan2(np.linalg.norm(np.cross(na, -nbn)), -na @ nbn))
             worst_f = max(worst_f, ang / 2)
     tol = man["metrics"]
@@ -477,9 +553,10 @@ def _check_iges(ins: Inspection, folder: Path, n_elements: int, total_m3: float)
     )
 
 
-def _side_normal(faces, V: np.ndarray, j: int) -> np.ndarray:
-    """Outward normal of side face j: the face through bottom j, j+1 and top j, j+1."""
-    want = np.array([V[j], V[(j + 1) % 4], V[4 + (j + 1) % 4], V[4 + j]])
+def _side_normal(faces, points: np.ndarray, j: int) -> np.ndarray:
+    """Outward normal of side face j: the face through bottom j, j+1 and top j, j+1 (the
+    points of their trims, ``points (16, 3)`` as :func:`_solid_points` orders them)."""
+    want = points[TRIMMED_FACES[2 + j]]
     for n, _, fv in faces:
         if len(fv) == 4 and _match(fv, want, 1e-6) is not None:
             return n

@@ -15,27 +15,29 @@ def _check_joints(
     ins: Inspection,
     folder: Path,
     man: dict,
-    brep_vertices: dict,
-    brep_faces: dict,
+    brep,
     assembly=None,
 ) -> None:
     """The joints re-measured on the solids read back (their B-rep vertices) against
-    the manifest's, contact by contact; with ``assembly`` (the
+    the manifest's, contact by contact (``brep``: the
+    :class:`~fabshell.io.inspection.BRepRead` of the solids, their trims as measured
+    on them); with ``assembly`` (the
     :class:`~fabshell.cad.read.StepFile` already read), the volume OCCT finds common
     to each pair of neighbours."""
     from ..elements.joints import contact_joints
 
     J0 = man["joints"]
     per = J0["per_contact"]
-    names = sorted(brep_faces)
+    names = sorted(brep.faces)
     index = {n: i for i, n in enumerate(names)}
     measured = [c for c in per if c["a"] in index and c["b"] in index]
     if names:
-        V = np.stack([brep_vertices[n] for n in names])
+        V = np.stack([brep.vertices[n] for n in names])
+        T = np.stack([brep.trims_m(n) for n in names])
         pairs = np.array(
             [(index[c["a"]], c["side_a"], index[c["b"]], c["side_b"]) for c in measured]
         ).reshape(-1, 4)
-        J = contact_joints(V, pairs)
+        J = contact_joints(V, pairs, trims_m=T)
     disagree = []
     for i, c in enumerate(measured):
         for key, value in (("gap_min_mm", J.gap_min_m[i]), ("gap_max_mm", J.gap_max_m[i])):
@@ -103,7 +105,7 @@ def _check_joints(
         )
     pairs_named = [(c["a"], c["b"]) for c in per]
     corner_pairs = _vertex_pairs(folder, man, set(pairs_named))
-    _check_nodes(ins, J0.get("nodes"), brep_vertices, corner_pairs, overlap_mm)
+    _check_nodes(ins, J0.get("nodes"), brep, corner_pairs, overlap_mm)
     if assembly is None:
         return
     try:
@@ -146,38 +148,42 @@ def _check_joints(
     )
 
 
-def _check_nodes(
-    ins: Inspection, nodes: dict | None, brep_vertices: dict, pairs: list, overlap_mm: float
-) -> None:
+def _check_nodes(ins: Inspection, nodes: dict | None, brep, pairs: list, overlap_mm: float) -> None:
     """How deep the elements meeting at a vertex only interpenetrate, re-measured on
-    their B-rep vertices, against the manifest's ``joints.nodes`` (reported, as the
-    run reports it: the setbacks do not reach a node's top corners)."""
-    from ..elements.joints import body_depths
+    their B-rep vertices with their corner trims as measured there, against the
+    manifest's ``joints.nodes``."""
+    from ..elements.trims import node_depths
 
     name = "elements meeting at a vertex only: deepest interpenetration, mm (B-rep vertices)"
-    known = [(a, b) for a, b in pairs if a in brep_vertices and b in brep_vertices]
+    known = [(a, b) for a, b in pairs if a in brep.vertices and b in brep.vertices]
     if not known or not nodes or nodes.get("depth_max_mm") is None:
         ins.checks.append(Check(name, "not measured", None, None, not known, ""))
         return
     names = sorted({n for p in known for n in p})
     index = {n: i for i, n in enumerate(names)}
-    V = np.stack([brep_vertices[n] for n in names])
+    V = np.stack([brep.vertices[n] for n in names])
+    T = np.stack([brep.trims_m(n) for n in names])
     ia = np.array([index[a] for a, _ in known])
     ib = np.array([index[b] for _, b in known])
-    depth = body_depths(V, ia, ib) * 1e3
+    cp = np.column_stack([ia, np.zeros_like(ia), ib, np.zeros_like(ib)])
+    depth = node_depths(V, T, cp) * 1e3
     over = int(np.sum(depth > overlap_mm))
     worst = int(np.argmax(depth))
+    trimmed = int(np.count_nonzero(T > 1e-9))
     ins.checks.append(
         Check(
             name,
             float(depth.max()),
             nodes["depth_max_mm"],
-            None,
-            # reported; the row fails when the files disagree with the manifest
-            _agree(float(depth.max()), nodes["depth_max_mm"], 1e-3)
-            and over == nodes.get("interpenetrating"),
+            overlap_mm,
+            # as the manifest says (to 1e-6 mm: the file's round-off) and within the
+            # overlap tolerance, as for neighbours
+            _agree(float(depth.max()), nodes["depth_max_mm"], 1.0)
+            and over == nodes.get("interpenetrating")
+            and over == 0,
             f"{over} of {len(known)} pairs overlap"
-            + (f", deepest {known[worst][0]}/{known[worst][1]} (reported)" if over else ""),
+            + (f", deepest {known[worst][0]}/{known[worst][1]}" if over else "")
+            + f"; {trimmed} element corners trimmed (measured on the solids)",
         )
     )
 

@@ -6,13 +6,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .inspection import MM, Check, Inspection, _nearest, _worst
+from ..elements.trims import element_trims_m
+from .inspection import MM, Check, Inspection, _solid_points, _worst
 
 
 def _check_3dm(ins: Inspection, folder: Path, man: dict) -> None:
     """One valid closed polysurface per element in ``assembly.3dm``, named as in the
     manifest, on its mold's layer (``elements::Mxx``), in millimetres, with the
-    manifest's vertices (to 1e-6 m); the row names the elements that differ."""
+    manifest's vertices and corner trims (to 1e-6 m); the row names the elements
+    that differ."""
     from ..cad.rhino import read_3dm_solids
 
     units, solids = read_3dm_solids(folder / "assembly.3dm")
@@ -44,10 +46,9 @@ def _check_3dm(ins: Inspection, folder: Path, man: dict) -> None:
         if e is None:
             continue
         V = np.vstack([e["bottom"], e["top"]])
-        P = s["vertices_mm"] * MM
-        idx, dist = _nearest(P, V)
+        _, dist, same = _solid_points(s["vertices_mm"] * MM, V, element_trims_m(e))
         worst = max(worst, dist)
-        if dist > 1e-6 or len(P) != 8 or len(set(idx.tolist())) != 8:
+        if not same:
             moved[s["name"]] = dist
     if moved:
         problems.append(f"vertices differ from the manifest: {_worst(moved)}")

@@ -106,10 +106,7 @@ def joints_section(r, eids: list[str]) -> dict | None:
             failing.append("joints_open")
     if tol.bearing_min is not None and bearing is not None and bearing < tol.bearing_min:
         failing.append("joints_bearing")
-    outside = []
     nodes = _node_overlaps(r, eids, prm.tol_overlap_um * 1e-6)
-    if nodes["interpenetrating"]:
-        outside.append("joints_node_overlap")
     return {
         "measured_on": "the element solids' side faces, after the setbacks",
         "joint_mm": prm.joint_mm,
@@ -120,7 +117,6 @@ def joints_section(r, eids: list[str]) -> dict | None:
         },
         "pass": not failing,
         "failing": failing,
-        "outside_tolerance": outside,
         "setbacks_mm": {
             "min": float(r.slot_setbacks_m.min() * 1e3),
             "max": float(r.slot_setbacks_m.max() * 1e3),
@@ -142,9 +138,9 @@ def joints_section(r, eids: list[str]) -> dict | None:
 
 
 def _node_overlaps(r, eids: list[str], tol_m: float) -> dict:
-    """Elements that meet at a mesh vertex only (no shared edge): how many pairs, how
-    many interpenetrate, how deep, and those pairs (millimetres).  Reported, not a
-    criterion: the setbacks do not reach a node's top corners (docs/metrics.md)."""
+    """Elements that meet at a mesh vertex only (no shared edge): the corner trims that
+    keep them apart, how many pairs, how many still interpenetrate (part of the
+    ``joints_overlap`` criterion), how deep, and those pairs (millimetres)."""
     from ..elements.metrics import vertex_pairs
 
     depth = r.joints.corner_depth_m
@@ -152,7 +148,14 @@ def _node_overlaps(r, eids: list[str], tol_m: float) -> dict:
         return {"pairs": None, "interpenetrating": 0, "depth_max_mm": None, "overlapping": []}
     vp = vertex_pairs(r.optimized)
     bad = np.flatnonzero(depth > tol_m)
+    slot_trims = r.molds.corner_trims_m
+    trims = r.molds.element_trims()
     return {
+        # the corners cut back so that they do not (elements.trims): mold corner
+        # slots and element corners trimmed, the largest trim
+        "trimmed_mold_corners": int(np.count_nonzero(slot_trims)) if slot_trims is not None else 0,
+        "trimmed_element_corners": int(np.count_nonzero(trims)),
+        "trim_max_mm": float(trims.max() * 1e3) if trims.size else 0.0,
         "pairs": len(vp),
         "interpenetrating": len(bad),
         "depth_max_mm": float(depth.max() * 1e3) if len(depth) else None,
@@ -177,6 +180,7 @@ def build_manifest(r) -> dict:
     E = ms.elements
     nb = mesh.face_neighbors
     sides = side_kinds(mesh)
+    trims = ms.element_trims()
     elements = []
     for f in range(mesh.n_faces):
         elements.append(
@@ -190,6 +194,9 @@ def build_manifest(r) -> dict:
                 "mold_vertex_of": a.perm[f].tolist(),
                 "flipped": bool(a.flipped[f]),
                 "bevels_rad": E.bevels[f].tolist(),
+                # each corner's trim at a node (elements.trims; the solid is the
+                # 8 corners cut there), mm
+                "trims_mm": (trims[f] * 1e3).tolist(),
                 "neighbors": [eids[g] if g >= 0 else None for g in nb[f]],
                 "sides": sides[f],
                 "congruence_error_mm": float(r.metrics.per_element_congruence_mm[f]),
@@ -214,6 +221,9 @@ def build_manifest(r) -> dict:
                 "setbacks_mm": (r.slot_setbacks_m[old] * 1e3).tolist()
                 if r.slot_setbacks_m is not None
                 else None,
+                "corner_trims_mm": (ms.corner_trims_m[old] * 1e3).tolist()
+                if ms.corner_trims_m is not None
+                else [0.0] * 4,
                 "volume_spread": float(vol_spread[old]),
             }
         )

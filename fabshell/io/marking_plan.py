@@ -50,6 +50,7 @@ SETTING_OUT_COLUMNS = [
     "x_m",
     "y_m",
     "z_m",
+    "corner_trim_mm",
 ]
 
 
@@ -156,18 +157,22 @@ def _corners(manifest: dict) -> tuple[np.ndarray, np.ndarray]:
 def write_setting_out(path: Path, manifest: dict) -> None:
     """``setting_out.csv``: one row per element corner (:data:`SETTING_OUT_COLUMNS`;
     face bottom / top, corner 1-4 in the order of the marking plan's corner
-    tick), site and plan coordinates to 0.1 mm."""
+    tick), site and plan coordinates to 0.1 mm.  A corner trimmed at a node
+    (``corner_trim_mm`` > 0, elements.trims) is set out where its two edges meet,
+    that far from the chamfer along each edge."""
     V, S = _corners(manifest)
     with open(path, "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
         w.writerow(SETTING_OUT_COLUMNS)
         for e, Ve, Se in zip(manifest["elements"], V, S, strict=True):
+            trims = e.get("trims_mm") or [0.0] * 4
             for j in range(8):
                 face, corner = ("bottom", j + 1) if j < 4 else ("top", j - 3)
                 w.writerow(
                     [e["id"], e["cluster"], face, corner]
                     + [f"{v:.4f}" for v in Se[j]]
                     + [f"{v:.4f}" for v in Ve[j]]
+                    + [f"{trims[j % 4]:.1f}"]
                 )
 
 

@@ -389,14 +389,14 @@ def summary_markdown(man: dict, images: list[str]) -> str:
         "|---|---:|---:|---:|---:|---|",
     ]
     dens = man["parameters"]["density_kg_m3"]
-    from ..elements.metrics import volumes
+    from ..elements.trims import bottom_area, mold_trims_m, solid_volumes
 
     total_mass = total_volume = 0.0
     for c in man["clusters"]:
         V = np.array(c["mold_vertices"])
-        B = V[:4]
-        area = 0.5 * np.linalg.norm(np.cross(B[2] - B[0], B[3] - B[1]))
-        vol = float(volumes(V[None])[0])
+        trims = mold_trims_m(c)
+        area = bottom_area(V, trims)
+        vol = float(solid_volumes(V[None], None if trims is None else trims[None])[0])
         total_mass += vol * dens * c["count"]
         total_volume += vol * c["count"]
         members = c["members"]

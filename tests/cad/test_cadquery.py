@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import json
 
-import numpy as np
 import pytest
 
 pytestmark = pytest.mark.cadquery
@@ -46,7 +45,7 @@ def test_the_package_as_a_cadquery_assembly(cq_package, tmp_path):
     from fabshell.api import cadquery_assembly
     from fabshell.cad.xcaf import read_tree
     from fabshell.core.colours import cluster_colours
-    from fabshell.elements.metrics import volumes
+    from fabshell.elements.trims import element_volume_m3
 
     out, m = cq_package
     assy = cadquery_assembly(out)
@@ -60,8 +59,8 @@ def test_the_package_as_a_cadquery_assembly(cq_package, tmp_path):
         for p in sub.children:
             (solid,) = p.shapes
             assert solid.isValid()
-            V = np.vstack([els[p.name]["bottom"], els[p.name]["top"]])
-            assert solid.Volume() == pytest.approx(volumes(V[None])[0] * 1e9, rel=1e-9)
+            ref = element_volume_m3(els[p.name])
+            assert solid.Volume() == pytest.approx(ref * 1e9, rel=1e-9)
     # CadQuery writes it; OCCT reads back the names, the molds and the colours
     path = tmp_path / "assy.step"
     assy.export(str(path))

@@ -15,6 +15,7 @@ import pytest
 
 from fabshell.cli import main
 from fabshell.elements.metrics import volumes
+from fabshell.elements.trims import element_volume_m3
 from fabshell.errors import BRepError
 
 
@@ -117,8 +118,23 @@ def test_assembly_step_reads_back_named_coloured_grouped(c2_48_package):
     els = {e["id"]: e for e in m["elements"]}
     for s in [s for g in comp.children for s in g.children][:10]:
         e = els[s.label]
-        ref = volumes(np.vstack([e["bottom"], e["top"]])[None])[0]
+        ref = element_volume_m3(e)  # its corners trimmed at nodes, as the manifest says
         assert s.volume == pytest.approx(ref * 1e9, rel=1e-9)
+
+
+def _untrimmed_corners(polygon: np.ndarray) -> np.ndarray:
+    """``(4, 2)``: the corners of a convex polygon ``(p, 2)`` of 4 long edges and
+    short chamfers between some: where the lines of consecutive long edges meet."""
+    ang = np.arctan2(*(polygon - polygon.mean(0)).T[::-1])
+    q = polygon[np.argsort(ang)]
+    e = np.roll(q, -1, axis=0) - q
+    long = np.sort(np.argsort(-np.linalg.norm(e, axis=1))[:4])
+    out = []
+    for i, j in zip(long, np.roll(long, -1), strict=True):
+        # q[i] + s e[i] = q[j] + t e[j]
+        s_t = np.linalg.solve(np.column_stack([e[i], -e[j]]), q[j] - q[i])
+        out.append(q[i] + s_t[0] * e[i])
+    return np.array(out)
 
 
 def test_molds_in_their_frame_and_placed_by_the_manifest(c2_48_package):
@@ -133,15 +149,15 @@ def test_molds_in_their_frame_and_placed_by_the_manifest(c2_48_package):
         zs = np.sort(P[:, 2])
         assert np.allclose(zs[:4], 0.0, atol=1e-9)  # bottom face on XY
         bottom = P[np.abs(P[:, 2]) < 1e-9]
-        tri = [bottom[[0, 1, 2]], bottom[[0, 2, 3]]]
-        # area centroid of the bottom at the origin (order the 4 points around their mean first)
-        ang = np.arctan2(*(bottom - bottom.mean(0))[:, :2].T[::-1])
-        b = bottom[np.argsort(ang)]
+        assert len(bottom) == 4 + sum(t > 0 for t in c["corner_trims_mm"])
+        # area centroid of the (untrimmed) bottom at the origin: its 4 corners where its
+        # 4 edges' lines meet (a trimmed corner's chamfer is the short edge between them)
+        b = _untrimmed_corners(bottom[:, :2])
+        b = np.column_stack([b, np.zeros(4)])
         a1 = np.linalg.norm(np.cross(b[1] - b[0], b[2] - b[0]))
         a2 = np.linalg.norm(np.cross(b[2] - b[0], b[3] - b[0]))
         cen = (a1 * (b[0] + b[1] + b[2]) / 3 + a2 * (b[0] + b[2] + b[3]) / 3) / (a1 + a2)
         assert np.allclose(cen[:2], 0.0, atol=1e-9)
-        del tri
         # thickness: the top face 0.1 m above
         assert np.isclose(zs[-1], m["thickness_m"], atol=1e-9) or zs[-1] > m["thickness_m"]
         M = np.array(c["mold_vertices"])
@@ -164,7 +180,7 @@ def test_bom(c2_48_package):
     for r in rows:
         assert float(r["mass_kg"]) == pytest.approx(float(r["volume_m3"]) * 2400.0, rel=1e-4)
         assert len(r["element_ids"].split()) == int(r["count"])
-    vol = sum(volumes(np.vstack([e["bottom"], e["top"]])[None])[0] for e in m["elements"])
+    vol = sum(element_volume_m3(e) for e in m["elements"])
     # the molds' volumes times their counts: the shell's volume within the volume spread
     assert sum(float(r["total_volume_m3"]) for r in rows) == pytest.approx(vol, rel=5e-3)
     summary = (out / "report" / "summary.md").read_text()
@@ -178,7 +194,7 @@ def test_iges_keeps_solids(c2_48_package):
 
     _, out, m = c2_48_package
     n, valid, vol_mm3 = read_iges_solids(out / "assembly.igs")
-    ref = sum(volumes(np.vstack([e["bottom"], e["top"]])[None])[0] for e in m["elements"])
+    ref = sum(element_volume_m3(e) for e in m["elements"])
     assert n == m["N"] and valid
     assert vol_mm3 * 1e-9 == pytest.approx(ref, rel=1e-6)
 
@@ -312,6 +328,10 @@ def test_freecad_reads_the_package(c2_48_package, tmp_path):
     contacts = {tuple(sorted((c["a"], c["b"]))) for c in m["joints"]["per_contact"]}
     assert contacts <= set(common)  # every contact's pair was intersected
     assert max(common[p] for p in contacts) < 1e-3, text
+    # nor do elements meeting at a node only, their corners trimmed there (c2-48:
+    # 59 cm3 each for 4 pairs before the trims)
+    assert m["joints"]["nodes"]["trimmed_element_corners"] > 0
+    assert max(common.values()) < 1e-3, text
 
 
 def test_gmsh_meshes_the_assembly_for_fea(c2_48_package, tmp_path):

@@ -7,7 +7,7 @@ import pytest
 
 from fabshell.api import build123d_compound
 from fabshell.core.colours import cluster_colours
-from fabshell.elements.metrics import volumes
+from fabshell.elements.trims import element_trims_m, element_volume_m3, trimmed_points
 
 
 def test_the_package_as_a_build123d_compound_tree(c2_48_package):
@@ -26,8 +26,11 @@ def test_the_package_as_a_build123d_compound_tree(c2_48_package):
             assert isinstance(s, Solid) and s.is_valid
             assert tuple(s.color)[:3] == pytest.approx(tuple(rgb), abs=1e-6)
             e = els[s.label]
-            V = np.vstack([e["bottom"], e["top"]])
-            assert s.volume == pytest.approx(volumes(V[None])[0] * 1e9, rel=1e-9)  # mm^3
+            t = element_trims_m(e)  # the solid: its corners, trimmed at nodes
+            V = trimmed_points(
+                np.vstack([e["bottom"], e["top"]])[None], np.zeros((1, 4)) if t is None else t[None]
+            )[0]
+            assert s.volume == pytest.approx(element_volume_m3(e) * 1e9, rel=1e-9)  # mm^3
             box = s.bounding_box()
             np.testing.assert_allclose(
                 [box.min.X, box.min.Y, box.min.Z], V.min(axis=0) * 1e3, atol=1e-6

@@ -11,6 +11,7 @@ from scipy.spatial import ConvexHull
 
 from fabshell.cli import main
 from fabshell.core.colours import cluster_colours
+from fabshell.elements.trims import element_trims_m, trimmed_points
 from fabshell.errors import ExportError, InputError
 
 
@@ -37,24 +38,34 @@ def test_3dm_holds_every_element_mold_and_the_design_surface(c2_48_package):
         assert layer.Color[:3] == tuple(int(round(255 * v)) for v in colours[ci])
         for o in members:
             b = o.Geometry
-            assert isinstance(b, r3.Brep) and b.IsValid and b.IsSolid and len(b.Faces) == 6
-            assert all(b.Faces[i].IsPlanar() for i in range(6))
-            # its volume, from its own vertices (c2-48's elements are convex), against
-            # the volume OCCT gives the solid of assembly.step's element
-            P = np.array([[v.Location.X, v.Location.Y, v.Location.Z] for v in b.Vertices])
             e = els[o.Attributes.Name]
-            V = np.vstack([e["bottom"], e["top"]]) * 1e3
-            assert np.abs(P[:, None] - V[None]).max(axis=2).min(axis=1).max() < 1e-6
+            # 6 faces; a corner trimmed at a node adds its chamfer, and the top and
+            # bottom polygons (4 + t corners) are fanned into quads (rhino3dm has no
+            # polygon faces): ceil((2 + t) / 2) coplanar faces each
+            t = sum(v > 0 for v in e["trims_mm"])
+            assert isinstance(b, r3.Brep) and b.IsValid and b.IsSolid
+            assert len(b.Faces) == 4 + t + 2 * -(-(2 + t) // 2)
+            assert all(b.Faces[i].IsPlanar() for i in range(len(b.Faces)))
+            # its vertices are the solid's: the corners, each trimmed one cut back
+            P = np.array([[v.Location.X, v.Location.Y, v.Location.Z] for v in b.Vertices])
+            tm = np.array(e["trims_mm"])[None] * 1e-3
+            W = np.unique(trimmed_points(np.vstack([e["bottom"], e["top"]])[None], tm)[0], axis=0)
+            assert len(P) == 8 + 2 * t
+            assert np.abs(P[:, None] - W[None] * 1e3).max(axis=2).min(axis=1).max() < 1e-6
         (mold,) = by_layer[f"molds::{c['id']}"]
         assert mold.Geometry.IsValid and mold.Geometry.IsSolid
         assert mold.Attributes.GetUserString("count") == str(c["count"])
     from fabshell.cad.export import make_solid, solid_volume
 
-    e = m["elements"][0]
-    b = next(o for o, _ in objs if o.Attributes.Name == e["id"]).Geometry
-    P = np.array([[v.Location.X, v.Location.Y, v.Location.Z] for v in b.Vertices])
-    occ = solid_volume(make_solid(np.vstack([e["bottom"], e["top"]]), e["id"]))
-    assert ConvexHull(P).volume * 1e-9 == pytest.approx(occ, rel=1e-9)
+    # its volume, from its own vertices (c2-48's elements are convex), against the
+    # volume OCCT gives the element's solid: an untrimmed one and a trimmed one
+    trimmed = [e for e in m["elements"] if any(v > 0 for v in e["trims_mm"])]
+    assert trimmed, "c2-48 has corners trimmed at nodes"
+    for e in (m["elements"][0], trimmed[0]):
+        b = next(o for o, _ in objs if o.Attributes.Name == e["id"]).Geometry
+        P = np.array([[v.Location.X, v.Location.Y, v.Location.Z] for v in b.Vertices])
+        solid = make_solid(np.vstack([e["bottom"], e["top"]]), e["id"], element_trims_m(e))
+        assert ConvexHull(P).volume * 1e-9 == pytest.approx(solid_volume(solid), rel=1e-9)
     # supports and free edges apart, each an element's side; contacts with their joints
     sides = [(e["id"], j, s) for e in m["elements"] for j, s in enumerate(e["sides"])]
     for kind, layer in (("supported", "supports"), ("free", "free edges")):
@@ -93,7 +104,7 @@ def test_inspect_catches_a_moved_vertex_and_a_missing_3dm(c2_48_package, tmp_pat
     o = next(o for o in f.Objects if o.Attributes.Name == e["id"])
     attrs = o.Attributes
     f.Objects.Delete(o.Attributes.Id)
-    f.Objects.AddBrep(brep_of_hexahedron(V, e["id"]), attrs)
+    f.Objects.AddBrep(brep_of_hexahedron(V, e["id"], np.array(e["trims_mm"])), attrs)
     f.Write(str(bad / "assembly.3dm"), 8)
     assert main(["inspect", str(bad), "--quiet", "--no-iges", "--no-overlaps"]) != 0
     row = next(ln for ln in capsys.readouterr().out.splitlines() if "assembly.3dm" in ln)

@@ -29,6 +29,26 @@ def _face_figures(faces):
     return np.array(lengths), np.array(angles)
 
 
+def _untrimmed(solid, cluster):
+    """The mold's solid with its corners untrimmed, as OCCT builds it from the
+    manifest's mold vertices (the drawings dimension the corners where the edges
+    meet; a trimmed corner's chamfer is drawn, and checked, apart), read back like
+    the mold file; the mold file's own solid where nothing is trimmed."""
+    if not any(t > 0 for t in cluster["corner_trims_mm"]):
+        return solid
+    import tempfile
+    from pathlib import Path
+
+    from fabshell.cad.export import make_solid, scale_mm, write_step_solids
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "untrimmed.step"
+        shape = scale_mm(make_solid(np.array(cluster["mold_vertices"]), cluster["id"]))
+        write_step_solids(path, [(cluster["id"], shape)])
+        (out,) = read_step_solids(path)
+    return out
+
+
 def test_every_dimension_of_every_mold_drawing_matches_its_solid(c2_48_package):
     _, out, m = c2_48_package
     for c in m["clusters"]:
@@ -37,7 +57,8 @@ def test_every_dimension_of_every_mold_drawing_matches_its_solid(c2_48_package):
         assert doc.units == ezdxf.units.MM
         msp = doc.modelspace()
         (solid,) = read_step_solids(out / c["mold_file"])
-        lengths, angles = _face_figures(solid.faces)
+        plain = _untrimmed(solid, c)
+        lengths, angles = _face_figures(plain.faces)
         dims = list(msp.query("DIMENSION"))
         linear = [d.get_measurement() for d in dims if d.dxf.dimtype & 7 in (0, 1)]
         angular = [d.get_measurement() for d in dims if d.dxf.dimtype & 7 in (2, 5)]
@@ -50,11 +71,22 @@ def test_every_dimension_of_every_mold_drawing_matches_its_solid(c2_48_package):
         # the bevels written on the sides: the side faces' tilt from vertical (OCCT normals)
         texts = " ".join(t.dxf.text for t in msp.query("TEXT"))
         written = sorted(float(x) for x in re.findall(r"bevel (-?[\d.]+) deg", texts))
-        sides = [n for n, _, _ in solid.faces if abs(n[2]) < 0.99]
+        sides = [n for n, _, _ in plain.faces if abs(n[2]) < 0.99]
         measured = sorted(np.degrees(np.arcsin(-n[2])) for n in sides)
         assert np.allclose(written, measured, atol=0.01)
         assert f"mold {c['id']}: cast {c['count']}" in texts
         assert {e.dxf.layer for e in msp.query("LWPOLYLINE")} == {"BOTTOM", "TOP", "SIDES"}
+        # a corner trimmed at a node: its chamfer drawn across the bottom and the top, as
+        # long as the chamfer's edges of the solid in the mold file
+        chamfers = [
+            np.hypot(ln.dxf.end.x - ln.dxf.start.x, ln.dxf.end.y - ln.dxf.start.y)
+            for ln in msp.query("LINE")
+            if ln.dxf.layer == "TRIMS"
+        ]
+        assert len(chamfers) == 2 * sum(t > 0 for t in c["corner_trims_mm"])
+        trimmed_lengths, _ = _face_figures(solid.faces)
+        for v in chamfers:
+            assert np.abs(trimmed_lengths - v).min() <= 0.01, (c["id"], v)
 
 
 def test_dimension_table_and_mirror_pairs(c2_48_package):
@@ -64,9 +96,11 @@ def test_dimension_table_and_mirror_pairs(c2_48_package):
     solids = {c["id"]: read_step_solids(out / c["mold_file"])[0] for c in m["clusters"]}
     for c in m["clusters"]:
         r = rows[c["id"]]
-        lengths, _ = _face_figures(solids[c["id"]].faces)
-        for key in [k for k in r if k.endswith("_mm") and k != "height_mm"]:
+        lengths, _ = _face_figures(_untrimmed(solids[c["id"]], c).faces)
+        for key in [k for k in r if k.endswith("_mm") and k[:6] in ("bottom", "top_ed", "top_di")]:
             assert np.abs(lengths - float(r[key])).min() <= 0.006, (c["id"], key)
+        trims = [float(r[f"corner_trim_{j}_mm"]) for j in range(4)]
+        assert trims == [round(t, 2) for t in c["corner_trims_mm"]]
     # a flagged pair: the one reflected fits the other (best rigid fit of the vertices,
     # over every correspondence) within the congruence tolerance
     tol = m["tolerances_used"]["congruence_mm"]

@@ -11,6 +11,7 @@ import shutil
 import numpy as np
 import pytest
 
+from fabshell.elements.trims import trimmed_points
 from fabshell.io.inspection import inspect_package
 
 
@@ -55,14 +56,20 @@ def test_a_moved_vertex_in_the_assembly_is_named_with_its_error(package):
     assert not moved.passed and moved.value == pytest.approx(5.0, abs=1e-6)
     # the element whose vertex it was, from the manifest's vertices
     p = np.array([x, y, z]) * 1e-3
-    owner = min(
-        manifest["elements"],
-        key=lambda e: np.linalg.norm(np.vstack([e["bottom"], e["top"]]) - p, axis=1).min(),
-    )["id"]
+
+    def points(e):  # the solid's vertices: its corners, those trimmed at a node cut back
+        tm = np.array(e.get("trims_mm", [0.0] * 4))[None] * 1e-3
+        return trimmed_points(np.vstack([e["bottom"], e["top"]])[None], tm)[0]
+
+    owner = min(manifest["elements"], key=lambda e: np.linalg.norm(points(e) - p, axis=1).min())[
+        "id"
+    ]
     assert moved.note.startswith(f"{owner} 5 mm")
-    # its congruence is measured from the moved vertex, not left out
+    # its congruence is measured from the moved vertex, not left out (a vertex of a
+    # corner trimmed at a node moves the corner found again from its edges less, and
+    # fails the row as a vertex of the solid off its mold's)
     cong = rows["congruence to the mold, mm (B-rep vertices)"]
-    assert cong.value > 1.0 and not cong.passed
+    assert not cong.passed and (cong.value > 1.0 or cong.note.startswith(f"{owner}: a vertex"))
 
 
 def test_a_moved_vertex_in_a_mold_file_is_named(package):

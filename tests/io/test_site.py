@@ -76,10 +76,18 @@ def test_setting_out_corners_are_the_step_solids_corners_on_site(c2_48_package, 
         y = dE * np.sin(t) + dN * np.cos(t)
         P_mm = np.c_[x, y, S[:, 2] - 50.0] * 1e3
         V = solids[e["id"]].vertices_mm
-        # every corner of the CSV is a vertex of the element's solid in assembly.step
-        gap = np.linalg.norm(P_mm[:, None] - V[None], axis=-1).min(axis=1)
-        assert gap.max() < 0.1, (e["id"], gap.max())  # written to 0.1 mm
-        assert len(V) == 8
+        trim = np.array([float(r["corner_trim_mm"]) for r in mine])
+        assert np.allclose(trim, np.tile(e["trims_mm"], 2), atol=0.051)
+        # every corner of the CSV is a vertex of the element's solid in assembly.step,
+        # or, where the corner is trimmed at a node, where its two edges meet: the
+        # trim from two of the solid's vertices (the chamfer's ends)
+        dist = np.linalg.norm(P_mm[:, None] - V[None], axis=-1)
+        for j in range(8):
+            if trim[j] == 0:
+                assert dist[j].min() < 0.1, (e["id"], j, dist[j].min())  # written to 0.1 mm
+            else:
+                assert np.sum(np.abs(dist[j] - trim[j]) < 0.15) == 2, (e["id"], j)
+        assert len(V) == 8 + np.count_nonzero(trim)
 
 
 def _inside(p, P) -> bool:

@@ -1,0 +1,329 @@
+"""Corner trims: where elements that meet at a node only would interpenetrate,
+their vertical edges there are cut back.
+
+Around a vertex of a mesh that is not torsion-free the side planes of the
+elements there do not meet in one line, so the top corners of two elements
+diagonal to each other can cross (c2-48: 24 mm; the corners of neighbours
+differ by up to 80 mm at the top while their bottoms meet).  No setback of
+whole side faces mends it without opening the joints along them
+(docs/experiments.md); a chamfer at the corner does, as a mason would cut it.
+
+A **trim** of ``d`` metres at corner ``j`` cuts the element by the plane
+through the points ``d`` along both edges from the corner, parallel to the
+element's vertical edge ``j`` (from bottom corner ``j`` to top corner ``j``).
+Top and bottom edges of a side face are parallel (both lie in the side
+plane and in two parallel planes), so the cut meets the bottom and the top
+edges at the same distance ``d``: the chamfer is a parallelogram, and the
+element stays a prism whose top and bottom are polygons of 4 + (trimmed
+corners) vertices.  The trims are per mold corner (each mold vertex slot),
+shared by every member, so the members stay congruent to their mold.
+
+Trimmed solids are kept as 16 points per element (:func:`trimmed_points`):
+for each corner ``j`` the point ``a_j`` on the edge towards ``j - 1`` and
+``b_j`` on the edge towards ``j + 1``, bottom ring 0-7 then top ring 8-15
+(``a_j = b_j`` = the corner where it is not trimmed), with the ten faces
+:data:`TRIMMED_FACES` (bottom, top, four sides, four chamfers; a chamfer of
+an untrimmed corner has no area).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..core.geometry import cross
+
+# Faces of a trimmed element, outward, as indices into its 16 points (bottom ring
+# 0-7 counter-clockwise about the outward normal, so the bottom is reversed; top
+# ring 8-15): bottom, top, side j (b_j, a_j+1 at the bottom, then at the top), chamfer
+# j (a_j, b_j).  A hexahedron's face j of HEXA_FACES is face j here.
+TRIMMED_FACES: tuple[np.ndarray, ...] = (
+    np.arange(7, -1, -1),
+    np.arange(8, 16),
+    *(np.array([2 * j + 1, (2 * j + 2) % 8, 8 + (2 * j + 2) % 8, 8 + 2 * j + 1]) for j in range(4)),
+    *(np.array([2 * j, 2 * j + 1, 8 + 2 * j + 1, 8 + 2 * j]) for j in range(4)),
+)
+
+# A chamfer is only cut at a corner whose edges turn by more than this (sin of
+# the angle between the edges' directions): at a corner of almost 180 degrees it
+# would cut almost nothing, and the corner would not be found again from the cut
+TRIM_MIN_SIN = 0.1
+# the largest trim, as a fraction of the shortest edge at the corner (top or bottom)
+TRIM_MAX_FRACTION = 0.25
+
+
+def edge_directions(V: np.ndarray) -> np.ndarray:
+    """``(N, 4, 3)`` unit directions of bottom edge ``j -> j + 1`` of elements ``V (N, 8, 3)``
+    (the top edge ``j`` is parallel to it)."""
+    b = V[:, :4]
+    t = np.roll(b, -1, axis=1) - b
+    return t / np.linalg.norm(t, axis=2, keepdims=True)
+
+
+def trimmed_points(V: np.ndarray, trims_m: np.ndarray) -> np.ndarray:
+    """``(N, 16, 3)``: the points of elements ``V (N, 8, 3)`` with their corners
+    trimmed by ``trims_m (N, 4)`` metres (0: not trimmed).
+
+    ``a_j = c_j - d_j t_{j-1}``, ``b_j = c_j + d_j t_j`` at the bottom corner
+    ``c_j`` and likewise at the top, ``t_j`` the direction of edge ``j``.
+    """
+    V = np.asarray(V, float)
+    d = np.asarray(trims_m, float)[..., None]
+    t = edge_directions(V)
+    t_prev = np.roll(t, 1, axis=1)
+    rings = []
+    for level in (V[:, :4], V[:, 4:]):
+        a = level - d * t_prev
+        b = level + d * t
+        rings.append(np.stack([a, b], axis=2).reshape(len(V), 8, 3))
+    return np.concatenate(rings, axis=1)
+
+
+def trimmed_volumes(P: np.ndarray) -> np.ndarray:
+    """``(N,)`` volumes of trimmed elements ``P (N, 16, 3)``, m^3: the divergence
+    theorem over :data:`TRIMMED_FACES`, each face fanned into triangles from its
+    first point (exact for planar faces; a face without area adds nothing)."""
+    total = np.zeros(len(P))
+    for f in TRIMMED_FACES:
+        F = P[:, f]
+        a = F[:, :1]
+        total += np.einsum(
+            "nti,nti->n", np.broadcast_to(a, F[:, 1:-1].shape), cross(F[:, 1:-1], F[:, 2:])
+        )
+    return total / 6.0
+
+
+def polyhedron(P: np.ndarray, tol_m: float = 1e-9) -> tuple[np.ndarray, list[np.ndarray]]:
+    """One trimmed element ``P (16, 3)`` as a polyhedron: its distinct points ``(m, 3)``
+    and its faces, each an index array into them (a point repeated in a row once,
+    faces of fewer than 3 points left out).  An untrimmed element is its 8
+    corners and the six faces of ``HEXA_FACES``."""
+    P = np.asarray(P, float)
+    same_as_b = np.linalg.norm(P[0::2] - P[1::2], axis=1) <= tol_m  # a_j == b_j
+    keep = np.ones(16, bool)
+    keep[0::2] = ~same_as_b  # an untrimmed corner is its b point
+    index = np.cumsum(keep) - 1
+    of = np.arange(16)
+    of[0::2] = np.where(same_as_b, of[1::2], of[0::2])
+    faces = []
+    for f in TRIMMED_FACES:
+        ids = index[of[f]]
+        ids = ids[np.concatenate([[True], ids[1:] != ids[:-1]])]
+        if len(ids) > 1 and ids[0] == ids[-1]:
+            ids = ids[:-1]
+        if len(ids) >= 3:
+            faces.append(ids)
+    return P[keep], faces
+
+
+def nominal_corners(P: np.ndarray) -> np.ndarray:
+    """``(N, 8, 3)``: the corners of the untrimmed elements, found again from trimmed
+    points ``P (N, 16, 3)``: corner ``j`` where the lines of its two edges meet,
+    the edge ``j - 1`` through ``b_{j-1}``, ``a_j`` and the edge ``j`` through
+    ``b_j``, ``a_{j+1}`` (the closest point of the two lines; ``b_j`` itself where
+    the corner is not trimmed)."""
+    P = np.asarray(P, float)
+    out = []
+    for ring in (P[:, :8], P[:, 8:]):
+        a, b = ring[:, 0::2], ring[:, 1::2]  # (N, 4, 3)
+        p, u = a, a - np.roll(b, 1, axis=1)  # edge j - 1, pointing into corner j
+        q, w = b, np.roll(a, -1, axis=1) - b  # edge j, pointing away from it
+        # closest points p + s u, q + r w: the normal equations of the two lines
+        uu, ww, uw = (np.einsum("nji,nji->nj", x, y) for x, y in ((u, u), (w, w), (u, w)))
+        pq = q - p
+        det = uu * ww - uw**2
+        s = (
+            np.einsum("nji,nji->nj", pq, u) * ww - np.einsum("nji,nji->nj", pq, w) * uw
+        ) / np.where(det > 0, det, 1.0)
+        r = (
+            np.einsum("nji,nji->nj", pq, u) * uw - np.einsum("nji,nji->nj", pq, w) * uu
+        ) / np.where(det > 0, det, 1.0)
+        meet = 0.5 * (p + s[..., None] * u + q + r[..., None] * w)
+        trimmed = np.linalg.norm(a - b, axis=2) > 1e-9
+        out.append(np.where(trimmed[..., None], meet, b))
+    return np.concatenate(out, axis=1)
+
+
+def trimmed_side_faces(P: np.ndarray) -> np.ndarray:
+    """``(N, 4, 4, 3)``: side j of trimmed elements ``P (N, 16, 3)``, the quad
+    ``b_j, a_{j+1}`` at the bottom then at the top (as ``joints.side_faces``)."""
+    return np.stack([P[:, f] for f in TRIMMED_FACES[2:6]], axis=1)
+
+
+def trimmed_depths(PA: np.ndarray, PB: np.ndarray, chunk: int = 512) -> np.ndarray:
+    """``(m,)``: how deep pairs of convex trimmed elements ``PA``, ``PB`` ``(m, 16, 3)``
+    interpenetrate (m; <= 0: apart), by the separating-axis test: the face
+    normals of either and the cross products of their edge directions (the ring
+    edges and the vertical edges; zero-length ones give no axis)."""
+    from .joints import _axis_overlap
+
+    out = np.empty(len(PA))
+    for s in range(0, len(PA), chunk):
+        A, B = PA[s : s + chunk], PB[s : s + chunk]
+        axes = [_face_normals(A), _face_normals(B)]
+        ea, eb = _edge_vectors(A), _edge_vectors(B)
+        axes.append(cross(ea[:, :, None, :], eb[:, None, :, :]).reshape(len(A), -1, 3))
+        out[s : s + chunk] = _axis_overlap(np.concatenate(axes, axis=1), A, B)
+    return out
+
+
+def _face_normals(P: np.ndarray) -> np.ndarray:
+    """``(m, 10, 3)`` unnormalised normals of the ten faces (Newell; zero where a
+    face has no area)."""
+    out = []
+    for f in TRIMMED_FACES:
+        F = P[:, f]
+        out.append(cross(F, np.roll(F, -1, axis=1)).sum(axis=1))
+    return np.stack(out, axis=1)
+
+
+def _edge_vectors(P: np.ndarray) -> np.ndarray:
+    """``(m, 12, 3)``: the bottom ring's 8 edges (the top ring's are parallel) and the
+    4 vertical edges of the corners' ``a`` points."""
+    ring = P[:, :8]
+    return np.concatenate([np.roll(ring, -1, axis=1) - ring, P[:, 8:16:2] - P[:, 0:8:2]], axis=1)
+
+
+def trim_caps(V: np.ndarray) -> np.ndarray:
+    """``(N, 4)``: the largest trim at each corner of elements ``V (N, 8, 3)``, m:
+    :data:`TRIM_MAX_FRACTION` of the shortest of its two edges (top or bottom),
+    and 0 where the edges are almost in line (:data:`TRIM_MIN_SIN`)."""
+    lengths = np.minimum(
+        np.linalg.norm(np.roll(V[:, :4], -1, axis=1) - V[:, :4], axis=2),
+        np.linalg.norm(np.roll(V[:, 4:], -1, axis=1) - V[:, 4:], axis=2),
+    )  # (N, 4) edge j
+    shortest = np.minimum(lengths, np.roll(lengths, 1, axis=1))  # at corner j
+    t = edge_directions(V)
+    sin = np.linalg.norm(cross(np.roll(t, 1, axis=1), t), axis=2)
+    return np.where(sin >= TRIM_MIN_SIN, TRIM_MAX_FRACTION * shortest, 0.0)
+
+
+def node_trims(
+    V: np.ndarray,
+    corner_pairs: np.ndarray,
+    corner_slot: np.ndarray,
+    labels: np.ndarray,
+    k: int,
+    tol_m: float,
+    iterations: int = 40,
+) -> np.ndarray:
+    """``(k, 4)``: the trim of every mold corner slot, m, so that no two elements of
+    ``corner_pairs (p, 4)`` ``(a, corner a, b, corner b)`` (meeting at a node
+    only) interpenetrate deeper than ``tol_m``, where trims within
+    :func:`trim_caps` can do it.
+
+    Each overlapping pair gets the smallest trim ``d`` that, cut at both its
+    corners, separates its two elements (bisection on the separating-axis
+    depth); a mold slot's trim is the largest of its members' pairs.  Trimming
+    more only takes material away, so no pair overlaps more for the trims of
+    other pairs.  Elements that are not convex (darts) are not trimmed.
+    ``corner_slot (N, 4)``: the mold vertex slot of each element corner;
+    ``labels (N,)``: each element's mold.
+    """
+    from .joints import body_depths, reflex_corners
+
+    slots = np.zeros(4 * k)
+    cp = np.asarray(corner_pairs).reshape(-1, 4)
+    if not len(cp):
+        return slots.reshape(k, 4)
+    convex = reflex_corners(V) < 0
+    depth = body_depths(V, cp[:, 0], cp[:, 2])
+    over = np.flatnonzero((depth > tol_m) & convex[cp[:, 0]] & convex[cp[:, 2]])
+    if not over.size:
+        return slots.reshape(k, 4)
+    a, ja, b, jb = cp[over].T
+    caps = trim_caps(V)
+    cap = np.minimum(caps[a, ja], caps[b, jb])
+    rows = np.arange(len(over))
+
+    def depth_at(d):
+        Ta = np.zeros((len(over), 4))
+        Tb = np.zeros((len(over), 4))
+        Ta[rows, ja] = d
+        Tb[rows, jb] = d
+        return trimmed_depths(trimmed_points(V[a], Ta), trimmed_points(V[b], Tb))
+
+    lo, hi = np.zeros(len(over)), cap.copy()
+    # the target: a little inside the tolerance, so that the slot trims (at least
+    # this) leave every pair within it after round-off
+    target = 0.5 * tol_m
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        ok = depth_at(mid) <= target
+        hi = np.where(ok, mid, hi)
+        lo = np.where(ok, lo, mid)
+    need = hi  # at the cap where even the largest trim does not separate them
+    np.maximum.at(slots, labels[a] * 4 + corner_slot[a, ja], need)
+    np.maximum.at(slots, labels[b] * 4 + corner_slot[b, jb], need)
+    return slots.reshape(k, 4)
+
+
+def element_trims(
+    slot_trims: np.ndarray, corner_slot: np.ndarray, labels: np.ndarray
+) -> np.ndarray:
+    """``(N, 4)``: each element corner's trim from its mold slot's ``slot_trims (k, 4)``."""
+    return np.take_along_axis(np.asarray(slot_trims)[labels], corner_slot, axis=1)
+
+
+def node_depths(V: np.ndarray, trims_m: np.ndarray, corner_pairs: np.ndarray) -> np.ndarray:
+    """``(p,)``: how deep the elements of ``corner_pairs`` interpenetrate once trimmed
+    (convex pairs by the trimmed separating-axis test; a pair with a dart, which
+    is not trimmed, as :func:`fabshell.elements.joints.body_depths`)."""
+    from .joints import body_depths, reflex_corners
+
+    cp = np.asarray(corner_pairs).reshape(-1, 4)
+    if not len(cp):
+        return np.zeros(0)
+    depth = body_depths(V, cp[:, 0], cp[:, 2])
+    convex = reflex_corners(V) < 0
+    both = np.flatnonzero(convex[cp[:, 0]] & convex[cp[:, 2]])
+    if both.size:
+        P = trimmed_points(V, trims_m)
+        depth[both] = trimmed_depths(P[cp[both, 0]], P[cp[both, 2]])
+    return depth
+
+
+def solid_faces(V: np.ndarray, trims_m=None) -> tuple[np.ndarray, list[np.ndarray]]:
+    """One element ``V (8, 3)`` with its corner trims ``trims_m (4,)`` m (None or
+    zeros: none) as its points and outward faces (index arrays): the 8 corners
+    and ``HEXA_FACES`` when untrimmed, else :func:`polyhedron`."""
+    from .metrics import HEXA_FACES
+
+    V = np.asarray(V, float)
+    if trims_m is None or not np.any(np.asarray(trims_m) > 0):
+        return V, list(HEXA_FACES)
+    return polyhedron(trimmed_points(V[None], np.asarray(trims_m, float)[None])[0])
+
+
+def solid_volumes(V: np.ndarray, trims_m=None) -> np.ndarray:
+    """``(N,)`` volumes of elements ``V (N, 8, 3)`` with their trims ``(N, 4)`` m, m^3."""
+    from .metrics import volumes
+
+    if trims_m is None:
+        return volumes(V)
+    return trimmed_volumes(trimmed_points(V, trims_m))
+
+
+def element_trims_m(element: dict) -> np.ndarray | None:
+    """A manifest element's corner trims ``(4,)`` m (``trims_mm``), None when it has none
+    (a package written before trims, or an element not trimmed)."""
+    t = element.get("trims_mm")
+    return None if not t or not any(v > 0 for v in t) else np.asarray(t, float) * 1e-3
+
+
+def mold_trims_m(cluster: dict) -> np.ndarray | None:
+    """A manifest mold's corner trims ``(4,)`` m per mold vertex slot (``corner_trims_mm``)."""
+    return element_trims_m({"trims_mm": cluster.get("corner_trims_mm")})
+
+
+def bottom_area(V: np.ndarray, trims_m=None) -> float:
+    """The area of an element's ``V (8, 3)`` bottom face with its corners trimmed, m^2."""
+    T = np.zeros((1, 4)) if trims_m is None else np.asarray(trims_m, float)[None]
+    B = trimmed_points(np.asarray(V, float)[None], T)[0, :8]
+    return float(0.5 * np.linalg.norm(cross(B, np.roll(B, -1, axis=0)).sum(axis=0)))
+
+
+def element_volume_m3(element: dict) -> float:
+    """A manifest element's volume (its 8 corners, its corners trimmed), m^3."""
+    V = np.vstack([element["bottom"], element["top"]])[None]
+    t = element_trims_m(element)
+    return float(solid_volumes(V, None if t is None else t[None])[0])

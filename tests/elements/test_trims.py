@@ -1,0 +1,84 @@
+"""Corner trims at nodes: two elements meeting at a vertex only that overlap by a known
+amount, trimmed apart, measured by OCCT (volumes and the common of the two solids)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fabshell.cad.export import make_solid, solid_volume
+from fabshell.elements.metrics import volumes
+from fabshell.elements.trims import (
+    node_depths,
+    node_trims,
+    nominal_corners,
+    polyhedron,
+    solid_volumes,
+    trimmed_points,
+)
+
+H = 0.1
+
+
+def _box(x0, x1, y0, y1):
+    b = np.array([[x0, y0, 0], [x1, y0, 0], [x1, y1, 0], [x0, y1, 0]], float)
+    return np.vstack([b, b + [0, 0, H]])
+
+
+def _common_m3(a, b) -> float:
+    from OCP.BRepAlgoAPI import BRepAlgoAPI_Common
+
+    op = BRepAlgoAPI_Common(a, b)
+    op.Build()
+    return solid_volume(op.Shape())
+
+
+def test_two_elements_crossing_at_a_node_are_trimmed_apart():
+    """A (1 x 1 m) and C from (0.95, 0.95): their corners at the node overlap in a
+    5 cm square.  A trim d cuts A's corner along x + y = 2 - d and C's along
+    x + y = 1.9 + d, so d = 0.05 m separates them, exactly."""
+    V = np.stack([_box(0.0, 1.0, 0.0, 1.0), _box(0.95, 2.0, 0.95, 2.0)])
+    pair = np.array([[0, 2, 1, 0]])  # A's corner 2 (1, 1), C's corner 0
+    assert node_depths(V, np.zeros((2, 4)), pair)[0] == pytest.approx(0.05, abs=1e-12)
+    slots = node_trims(
+        V,
+        pair,
+        corner_slot=np.tile(np.arange(4), (2, 1)),
+        labels=np.array([0, 1]),
+        k=2,
+        tol_m=1e-6,
+    )
+    assert slots[0, 2] == pytest.approx(0.05, abs=1e-6)
+    assert slots[1, 0] == pytest.approx(0.05, abs=1e-6)
+    assert np.count_nonzero(slots) == 2
+    T = np.zeros((2, 4))
+    T[0, 2], T[1, 0] = slots[0, 2], slots[1, 0]
+    assert node_depths(V, T, pair)[0] <= 1e-6
+    # OCCT: the untrimmed solids share 0.05^2 x H, the trimmed ones nothing, and each
+    # trimmed solid's volume is its box less the prism d^2 / 2 x H
+    a0, c0 = make_solid(V[0]), make_solid(V[1])
+    assert _common_m3(a0, c0) == pytest.approx(0.05**2 * H, rel=1e-9)
+    a, c = make_solid(V[0], "A", T[0]), make_solid(V[1], "C", T[1])
+    assert _common_m3(a, c) < 1e-12
+    d = T[0, 2]
+    assert solid_volume(a) == pytest.approx(H - 0.5 * d**2 * H, rel=1e-9)
+    assert solid_volumes(V, T)[0] == pytest.approx(solid_volume(a), rel=1e-12)
+
+
+def test_trimmed_points_faces_and_the_corners_found_again():
+    V = _box(0.0, 1.2, 0.0, 0.8)[None]
+    P0 = trimmed_points(V, np.zeros((1, 4)))
+    points, faces = polyhedron(P0[0])
+    assert len(points) == 8 and len(faces) == 6
+    assert solid_volumes(V, np.zeros((1, 4)))[0] == pytest.approx(volumes(V)[0], rel=1e-12)
+    T = np.array([[0.1, 0.0, 0.05, 0.0]])
+    P = trimmed_points(V, T)
+    points, faces = polyhedron(P[0])
+    assert len(points) == 12  # two corners, each one point more at the top and bottom
+    assert sorted(len(f) for f in faces) == [4] * 6 + [6, 6]
+    assert np.abs(nominal_corners(P) - V).max() < 1e-12
+    # a chamfer is a parallelogram: its top edge is its bottom edge lifted by the
+    # element's vertical edge
+    assert np.allclose(P[0, 8:] - P[0, :8], [0, 0, H])
+    solid = make_solid(V[0], "E", T[0])  # valid, and its volume checked, by OCCT
+    assert solid_volume(solid) == pytest.approx(1.2 * 0.8 * H - 0.5 * (0.1**2 + 0.05**2) * H)
