@@ -451,7 +451,7 @@ def _final_measure(planar: QuadMesh, x, a, bevels, params, search, design, occ, 
     from .cad.export import rejected_solids
     from .elements.joints import contact_joints, set_back
     from .elements.metrics import contacts, measure, vertex_pairs
-    from .elements.trims import node_trims
+    from .elements.trims import node_trims, overlap_cuts
     from .params import BevelMode
 
     optimized = planar.with_vertices(x)
@@ -463,11 +463,13 @@ def _final_measure(planar: QuadMesh, x, a, bevels, params, search, design, occ, 
         f"joints: {params.joint_mm:g} mm nominal, mold edges set back "
         f"{setbacks.min() * 1e3:.2f}-{setbacks.max() * 1e3:.2f} mm",
     )
-    # elements meeting at a node only: their corners trimmed where they would cross
+    # elements meeting at a node only, and neighbours at a dart's reflex corner: their
+    # corners trimmed where they would cross
     V = ms.elements.vertices
     corner_pairs = vertex_pairs(optimized)
+    pairs, cuts = overlap_cuts(V, corner_pairs, contacts(optimized))
     slot_trims = node_trims(
-        V, corner_pairs, a.corner_slot(), a.labels, a.k, params.tol_overlap_um * 1e-6
+        V, pairs, cuts, a.corner_slot(), a.labels, a.k, params.tol_overlap_um * 1e-6
     )
     ms = replace(ms, corner_trims_m=slot_trims)
     trims = ms.element_trims()

@@ -175,9 +175,8 @@ def contact_joints(
     element b, corner b)``, which meet at a vertex only, interpenetrate.
     ``bodies=False``: the side faces only (no ``depth_m``, a tenth of the time).
     ``trims_m (N, 4)``: the elements' corner trims (:mod:`fabshell.elements.trims`):
-    the side faces and the nodes measured as trimmed (the contacts' bodies as
-    untrimmed, which overlap at least as much)."""
-    from .trims import node_depths, trimmed_points, trimmed_side_faces
+    side faces and bodies measured as trimmed."""
+    from .trims import body_depths_trimmed, trimmed_points, trimmed_side_faces
 
     V = np.asarray(V, float)
     pairs = np.asarray(pairs).reshape(-1, 4)
@@ -185,12 +184,17 @@ def contact_joints(
     g0, g1, area, frac_a, frac_b = face_joints(
         S[pairs[:, 0], pairs[:, 1]], S[pairs[:, 2], pairs[:, 3]]
     )
-    depth = body_depths(V, pairs[:, 0], pairs[:, 2]) if len(pairs) and bodies else None
     cp = np.zeros((0, 4), np.int64) if corner_pairs is None else np.asarray(corner_pairs)
     if trims_m is None:
+        depth = body_depths(V, pairs[:, 0], pairs[:, 2]) if len(pairs) and bodies else None
         corner = body_depths(V, cp[:, 0], cp[:, 2]) if len(cp) else np.zeros(0)
     else:
-        corner = node_depths(V, trims_m, cp)
+        depth = (
+            body_depths_trimmed(V, trims_m, pairs[:, 0], pairs[:, 2])
+            if len(pairs) and bodies
+            else None
+        )
+        corner = body_depths_trimmed(V, trims_m, cp[:, 0], cp[:, 2]) if len(cp) else np.zeros(0)
     return Joints(g0, g1, frac_a, frac_b, area, depth, corner)
 
 

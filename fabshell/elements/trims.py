@@ -186,7 +186,10 @@ def _edge_vectors(P: np.ndarray) -> np.ndarray:
 def trim_caps(V: np.ndarray) -> np.ndarray:
     """``(N, 4)``: the largest trim at each corner of elements ``V (N, 8, 3)``, m:
     :data:`TRIM_MAX_FRACTION` of the shortest of its two edges (top or bottom),
-    and 0 where the edges are almost in line (:data:`TRIM_MIN_SIN`)."""
+    and 0 where the edges are almost in line (:data:`TRIM_MIN_SIN`) or the corner is
+    a dart's reflex one (a cut there would not be a plane cut of the element)."""
+    from .joints import reflex_corners
+
     lengths = np.minimum(
         np.linalg.norm(np.roll(V[:, :4], -1, axis=1) - V[:, :4], axis=2),
         np.linalg.norm(np.roll(V[:, 4:], -1, axis=1) - V[:, 4:], axis=2),
@@ -194,12 +197,15 @@ def trim_caps(V: np.ndarray) -> np.ndarray:
     shortest = np.minimum(lengths, np.roll(lengths, 1, axis=1))  # at corner j
     t = edge_directions(V)
     sin = np.linalg.norm(cross(np.roll(t, 1, axis=1), t), axis=2)
-    return np.where(sin >= TRIM_MIN_SIN, TRIM_MAX_FRACTION * shortest, 0.0)
+    reflex = reflex_corners(V)
+    at_reflex = np.arange(4)[None] == reflex[:, None]
+    return np.where((sin >= TRIM_MIN_SIN) & ~at_reflex, TRIM_MAX_FRACTION * shortest, 0.0)
 
 
 def node_trims(
     V: np.ndarray,
-    corner_pairs: np.ndarray,
+    pairs: np.ndarray,
+    cuts: np.ndarray,
     corner_slot: np.ndarray,
     labels: np.ndarray,
     k: int,
@@ -207,40 +213,37 @@ def node_trims(
     iterations: int = 40,
 ) -> np.ndarray:
     """``(k, 4)``: the trim of every mold corner slot, m, so that no two elements of
-    ``corner_pairs (p, 4)`` ``(a, corner a, b, corner b)`` (meeting at a node
-    only) interpenetrate deeper than ``tol_m``, where trims within
-    :func:`trim_caps` can do it.
+    ``pairs (p, 2)`` interpenetrate deeper than ``tol_m``, where trims of their
+    corners ``cuts (p, 2, 4) bool`` within :func:`trim_caps` can do it.
 
-    Each overlapping pair gets the smallest trim ``d`` that, cut at both its
-    corners, separates its two elements (bisection on the separating-axis
-    depth); a mold slot's trim is the largest of its members' pairs.  Trimming
-    more only takes material away, so no pair overlaps more for the trims of
-    other pairs.  Elements that are not convex (darts) are not trimmed.
-    ``corner_slot (N, 4)``: the mold vertex slot of each element corner;
-    ``labels (N,)``: each element's mold.
+    Each overlapping pair gets the smallest trim ``d`` that, cut at its corners
+    of ``cuts``, separates its two elements (bisection on the separating-axis
+    depth, :func:`body_depths_trimmed`); a mold slot's trim is the largest of its
+    members' pairs.  Trimming more only takes material away, so no pair
+    overlaps more for the trims of other pairs.  ``corner_slot (N, 4)``: the mold
+    vertex slot of each element corner; ``labels (N,)``: each element's mold.
     """
-    from .joints import body_depths, reflex_corners
-
     slots = np.zeros(4 * k)
-    cp = np.asarray(corner_pairs).reshape(-1, 4)
-    if not len(cp):
+    pairs = np.asarray(pairs).reshape(-1, 2)
+    cuts = np.asarray(cuts, bool).reshape(-1, 2, 4)
+    caps = trim_caps(V)
+    cuts = cuts & (caps[pairs] > 0)  # (a corner that cannot be trimmed is not)
+    if not len(pairs):
         return slots.reshape(k, 4)
-    convex = reflex_corners(V) < 0
-    depth = body_depths(V, cp[:, 0], cp[:, 2])
-    over = np.flatnonzero((depth > tol_m) & convex[cp[:, 0]] & convex[cp[:, 2]])
+    zero = np.zeros((len(V), 4))
+    depth = body_depths_trimmed(V, zero, pairs[:, 0], pairs[:, 1])
+    over = np.flatnonzero((depth > tol_m) & cuts.any(axis=(1, 2)))
     if not over.size:
         return slots.reshape(k, 4)
-    a, ja, b, jb = cp[over].T
-    caps = trim_caps(V)
-    cap = np.minimum(caps[a, ja], caps[b, jb])
-    rows = np.arange(len(over))
+    a, b = pairs[over, 0], pairs[over, 1]
+    cut = cuts[over].astype(float)  # (q, 2, 4)
+    cap = np.where(cuts[over], caps[pairs[over]], np.inf).min(axis=(1, 2))
+    Vq = np.concatenate([V[a], V[b]])
+    q = np.arange(len(over))
 
     def depth_at(d):
-        Ta = np.zeros((len(over), 4))
-        Tb = np.zeros((len(over), 4))
-        Ta[rows, ja] = d
-        Tb[rows, jb] = d
-        return trimmed_depths(trimmed_points(V[a], Ta), trimmed_points(V[b], Tb))
+        T = np.concatenate([d[:, None] * cut[:, 0], d[:, None] * cut[:, 1]])
+        return body_depths_trimmed(Vq, T, q, len(q) + q)
 
     lo, hi = np.zeros(len(over)), cap.copy()
     # the target: a little inside the tolerance, so that the slot trims (at least
@@ -252,9 +255,41 @@ def node_trims(
         hi = np.where(ok, mid, hi)
         lo = np.where(ok, lo, mid)
     need = hi  # at the cap where even the largest trim does not separate them
-    np.maximum.at(slots, labels[a] * 4 + corner_slot[a, ja], need)
-    np.maximum.at(slots, labels[b] * 4 + corner_slot[b, jb], need)
+    for side, el in ((0, a), (1, b)):
+        rows, corner = np.nonzero(cuts[over][:, side])
+        np.maximum.at(slots, labels[el[rows]] * 4 + corner_slot[el[rows], corner], need[rows])
     return slots.reshape(k, 4)
+
+
+def overlap_cuts(V: np.ndarray, corner_pairs: np.ndarray, contacts: np.ndarray):
+    """The pairs :func:`node_trims` parts and the corners it may cut: ``(pairs (p, 2),
+    cuts (p, 2, 4))``.
+
+    Elements that meet at a vertex only (``corner_pairs (c, 4)``: ``a, corner a,
+    b, corner b``) at their corners there; neighbours (``contacts (n, 4)``: ``a,
+    side a, b, side b``) where one is a dart whose reflex corner is at an end of
+    their common edge: the other's corner there, which its neighbours' side
+    planes let run into the dart's notch (c1-912: 16 such contacts, 16 mm deep).
+    """
+    from .joints import reflex_corners
+
+    cp = np.asarray(corner_pairs).reshape(-1, 4)
+    ct = np.asarray(contacts).reshape(-1, 4)
+    reflex = reflex_corners(V)
+    node_cuts = np.zeros((len(cp), 2, 4), bool)
+    node_cuts[np.arange(len(cp)), 0, cp[:, 1]] = True
+    node_cuts[np.arange(len(cp)), 1, cp[:, 3]] = True
+    a, sa, b, sb = ct.T
+    # a's corner sa is b's corner sb + 1, a's corner sa + 1 is b's corner sb
+    ends = [(sa, (sb + 1) % 4), ((sa + 1) % 4, sb)]
+    edge_cuts = np.zeros((len(ct), 2, 4), bool)
+    rows = np.arange(len(ct))
+    for ca, cb in ends:
+        edge_cuts[rows, 1, cb] |= (reflex[a] == ca) & (reflex[b] != cb)
+        edge_cuts[rows, 0, ca] |= (reflex[b] == cb) & (reflex[a] != ca)
+    keep = edge_cuts.any(axis=(1, 2))
+    pairs = np.concatenate([cp[:, [0, 2]], ct[keep][:, [0, 2]]])
+    return pairs, np.concatenate([node_cuts, edge_cuts[keep]])
 
 
 def element_trims(
@@ -264,22 +299,58 @@ def element_trims(
     return np.take_along_axis(np.asarray(slot_trims)[labels], corner_slot, axis=1)
 
 
-def node_depths(V: np.ndarray, trims_m: np.ndarray, corner_pairs: np.ndarray) -> np.ndarray:
-    """``(p,)``: how deep the elements of ``corner_pairs`` interpenetrate once trimmed
-    (convex pairs by the trimmed separating-axis test; a pair with a dart, which
-    is not trimmed, as :func:`fabshell.elements.joints.body_depths`)."""
-    from .joints import body_depths, reflex_corners
+def _pieces(P: np.ndarray, reflex: int) -> list[np.ndarray]:
+    """A trimmed element ``P (16, 3)`` as convex pieces: itself when convex
+    (``reflex`` -1), else the two cut along the diagonal from its reflex corner to
+    the opposite corner's nearer cut point (the diagonal from a dart's reflex
+    corner lies inside it, so both pieces are convex and their union is it)."""
+    if reflex < 0:
+        return [P]
+    r, o = 2 * reflex, 2 * ((reflex + 2) % 4)
+    one = (np.arange(r + 1, r + 1 + (o + 1 - r - 1) % 8 + 1)) % 8  # b_r ... b_o
+    two = (np.arange(o + 1, o + 1 + (r - o - 1) % 8 + 1)) % 8  # b_o ... a_r
+    return [P[np.concatenate([ring, ring + 8])] for ring in (one, two)]
 
-    cp = np.asarray(corner_pairs).reshape(-1, 4)
-    if not len(cp):
-        return np.zeros(0)
-    depth = body_depths(V, cp[:, 0], cp[:, 2])
-    convex = reflex_corners(V) < 0
-    both = np.flatnonzero(convex[cp[:, 0]] & convex[cp[:, 2]])
-    if both.size:
-        P = trimmed_points(V, trims_m)
-        depth[both] = trimmed_depths(P[cp[both, 0]], P[cp[both, 2]])
-    return depth
+
+def _hull_axes(Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(face normals, edge directions)`` of the convex hull of the points ``Q``."""
+    from scipy.spatial import ConvexHull
+
+    h = ConvexHull(np.unique(np.round(Q, 12), axis=0))
+    e = h.points[h.simplices[:, [1, 2, 0]]] - h.points[h.simplices]
+    return h.equations[:, :3], e.reshape(-1, 3)
+
+
+def _piece_depth(A: np.ndarray, B: np.ndarray) -> float:
+    """The separating-axis depth of two convex point sets (their hulls)."""
+    from .joints import _axis_overlap
+
+    na, ea = _hull_axes(A)
+    nb, eb = _hull_axes(B)
+    axes = np.concatenate([na, nb, cross(ea[:, None], eb[None]).reshape(-1, 3)])
+    return float(_axis_overlap(axes[None], A[None], B[None])[0])
+
+
+def body_depths_trimmed(V: np.ndarray, trims_m: np.ndarray, ia, ib) -> np.ndarray:
+    """``(m,)``: how deep elements ``V[ia]``, ``V[ib]`` interpenetrate with their corner
+    trims ``trims_m (N, 4)`` (m; <= 0: apart).  Convex pairs by the separating-axis
+    test of the trimmed prisms (:func:`trimmed_depths`); a pair with a dart piece
+    by piece (:func:`_pieces`, their hulls), the deepest pieces' depth."""
+    from .joints import reflex_corners
+
+    ia, ib = np.asarray(ia), np.asarray(ib)
+    P = trimmed_points(V, trims_m)
+    reflex = reflex_corners(V)
+    out = np.empty(len(ia))
+    convex = (reflex[ia] < 0) & (reflex[ib] < 0)
+    if convex.any():
+        out[convex] = trimmed_depths(P[ia[convex]], P[ib[convex]])
+    for i in np.flatnonzero(~convex):
+        a, b = ia[i], ib[i]
+        out[i] = max(
+            _piece_depth(x, y) for x in _pieces(P[a], reflex[a]) for y in _pieces(P[b], reflex[b])
+        )
+    return out
 
 
 def solid_faces(V: np.ndarray, trims_m=None) -> tuple[np.ndarray, list[np.ndarray]]:

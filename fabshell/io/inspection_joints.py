@@ -152,7 +152,7 @@ def _check_nodes(ins: Inspection, nodes: dict | None, brep, pairs: list, overlap
     """How deep the elements meeting at a vertex only interpenetrate, re-measured on
     their B-rep vertices with their corner trims as measured there, against the
     manifest's ``joints.nodes``."""
-    from ..elements.trims import node_depths
+    from ..elements.trims import body_depths_trimmed
 
     name = "elements meeting at a vertex only: deepest interpenetration, mm (B-rep vertices)"
     known = [(a, b) for a, b in pairs if a in brep.vertices and b in brep.vertices]
@@ -165,8 +165,7 @@ def _check_nodes(ins: Inspection, nodes: dict | None, brep, pairs: list, overlap
     T = np.stack([brep.trims_m(n) for n in names])
     ia = np.array([index[a] for a, _ in known])
     ib = np.array([index[b] for _, b in known])
-    cp = np.column_stack([ia, np.zeros_like(ia), ib, np.zeros_like(ib)])
-    depth = node_depths(V, T, cp) * 1e3
+    depth = body_depths_trimmed(V, T, ia, ib) * 1e3
     over = int(np.sum(depth > overlap_mm))
     worst = int(np.argmax(depth))
     trimmed = int(np.count_nonzero(T > 1e-9))

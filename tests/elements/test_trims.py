@@ -9,9 +9,10 @@ import pytest
 from fabshell.cad.export import make_solid, solid_volume
 from fabshell.elements.metrics import volumes
 from fabshell.elements.trims import (
-    node_depths,
+    body_depths_trimmed,
     node_trims,
     nominal_corners,
+    overlap_cuts,
     polyhedron,
     solid_volumes,
     trimmed_points,
@@ -39,10 +40,12 @@ def test_two_elements_crossing_at_a_node_are_trimmed_apart():
     x + y = 1.9 + d, so d = 0.05 m separates them, exactly."""
     V = np.stack([_box(0.0, 1.0, 0.0, 1.0), _box(0.95, 2.0, 0.95, 2.0)])
     pair = np.array([[0, 2, 1, 0]])  # A's corner 2 (1, 1), C's corner 0
-    assert node_depths(V, np.zeros((2, 4)), pair)[0] == pytest.approx(0.05, abs=1e-12)
+    assert body_depths_trimmed(V, np.zeros((2, 4)), [0], [1])[0] == pytest.approx(0.05, abs=1e-12)
+    pairs, cuts = overlap_cuts(V, pair, np.zeros((0, 4), int))
     slots = node_trims(
         V,
-        pair,
+        pairs,
+        cuts,
         corner_slot=np.tile(np.arange(4), (2, 1)),
         labels=np.array([0, 1]),
         k=2,
@@ -53,7 +56,7 @@ def test_two_elements_crossing_at_a_node_are_trimmed_apart():
     assert np.count_nonzero(slots) == 2
     T = np.zeros((2, 4))
     T[0, 2], T[1, 0] = slots[0, 2], slots[1, 0]
-    assert node_depths(V, T, pair)[0] <= 1e-6
+    assert body_depths_trimmed(V, T, [0], [1])[0] <= 1e-6
     # OCCT: the untrimmed solids share 0.05^2 x H, the trimmed ones nothing, and each
     # trimmed solid's volume is its box less the prism d^2 / 2 x H
     a0, c0 = make_solid(V[0]), make_solid(V[1])
@@ -82,3 +85,28 @@ def test_trimmed_points_faces_and_the_corners_found_again():
     assert np.allclose(P[0, 8:] - P[0, :8], [0, 0, H])
     solid = make_solid(V[0], "E", T[0])  # valid, and its volume checked, by OCCT
     assert solid_volume(solid) == pytest.approx(1.2 * 0.8 * H - 0.5 * (0.1**2 + 0.05**2) * H)
+
+
+def test_a_dart_is_cut_into_two_convex_pieces_and_its_neighbour_trimmed_at_its_notch():
+    """A dart (reflex corner 3 at (1.4, 0.6)) and B across its side 3 (corner 3 to 0):
+    the dart's two pieces fill it exactly; of the contact, the corner to trim is B's
+    corner at the dart's reflex corner, which B's neighbours can lean into the notch."""
+    from scipy.spatial import ConvexHull
+
+    from fabshell.elements.joints import reflex_corners
+    from fabshell.elements.trims import _pieces
+
+    b = np.array([[0, 0, 0], [2, 0, 0], [2, 2, 0], [1.4, 0.6, 0]], float)
+    D = np.vstack([b, b + [0, 0, H]])
+    q = np.array([[0, 0, 0], [1.4, 0.6, 0], [1.0, 1.6, 0], [-0.5, 1.0, 0]], float)
+    B = np.vstack([q, q + [0, 0, H]])
+    V = np.stack([D, B])
+    assert reflex_corners(V).tolist() == [3, -1]
+    pieces = _pieces(trimmed_points(V, np.zeros((2, 4)))[0], 3)
+    assert sum(ConvexHull(p).volume for p in pieces) == pytest.approx(volumes(V)[0], rel=1e-12)
+    # D's side 3 runs from its corner 3 to 0; B's side 0 from its corner 0 (D's 0) to 1
+    pairs, cuts = overlap_cuts(V, np.zeros((0, 4), int), np.array([[0, 3, 1, 0]]))
+    assert pairs.tolist() == [[0, 1]]
+    assert not cuts[0, 0].any() and cuts[0, 1].tolist() == [False, True, False, False]
+    # apart as built: nothing to trim
+    assert body_depths_trimmed(V, np.zeros((2, 4)), [0], [1])[0] <= 1e-9
