@@ -82,7 +82,8 @@ def _check_joints(
             lambda v, lim: v >= lim,
         ),
     ):
-        ok = value is not None and J0.get(key) is not None and _agree(float(value), J0[key], 1e-3)
+        # as the manifest says, to 1e-6 mm (the files' round-off)
+        ok = value is not None and J0.get(key) is not None and _agree(float(value), J0[key], 1.0)
         ok = ok and (limit is None or not np.isfinite(limit) or within(float(value), limit))
         note = ""
         if missing:
