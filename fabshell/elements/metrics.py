@@ -462,7 +462,12 @@ def measure(
     V = element_vertices
     cluster = assignment.labels
     k = int(mold_vertices.shape[0])
-    vol = volumes(V)
+    if trims_m is None:
+        vol = volumes(V)
+    else:  # the solids as built, their corners trimmed
+        from .trims import solid_volumes
+
+        vol = solid_volumes(V, trims_m)
     spread = volume_spread(vol, cluster, k)
     pts = slice(0, 4) if outline_only else slice(None)
     _, _, cong = mold_fit(assignment.to_mold_order(V), cluster, mold_vertices, pts)
