@@ -169,7 +169,7 @@ def _overlap_note(joints: dict, failing: list) -> str:
         parts.append(
             f"{nodes['interpenetrating']} pairs of elements meeting at a node only overlap, the "
             f"deepest {nodes['depth_max_mm']:.3g} mm, which no corner trim within a quarter of "
-            "the edge (or none, at a dart's corner) keeps apart (manifest.json joints.nodes)"
+            "the edge (and none at a reflex corner) keeps apart (manifest.json joints.nodes)"
         )
     return f" ({'; '.join(parts)})" if parts else ""
 
