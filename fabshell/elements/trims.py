@@ -16,7 +16,9 @@ plane and in two parallel planes), so the cut meets the bottom and the top
 edges at the same distance ``d``: the chamfer is a parallelogram, and the
 element stays a prism whose top and bottom are polygons of 4 + (trimmed
 corners) vertices.  The trims are per mold corner (each mold vertex slot),
-shared by every member, so the members stay congruent to their mold.
+shared by every member, so the members stay congruent to their mold.  The
+same cut parts neighbours where one's corner runs into a dart's notch
+(:func:`overlap_cuts`); a reflex corner itself is never cut.
 
 Trimmed solids are kept as 16 points per element (:func:`trimmed_points`):
 for each corner ``j`` the point ``a_j`` on the edge towards ``j - 1`` and
