@@ -467,13 +467,14 @@ def _final_measure(planar: QuadMesh, x, a, bevels, params, search, design, occ, 
     # corners trimmed where they would cross
     V = ms.elements.vertices
     corner_pairs = vertex_pairs(optimized)
-    pairs, cuts = overlap_cuts(V, corner_pairs, contacts(optimized))
+    contact_pairs = contacts(optimized)
+    pairs, cuts = overlap_cuts(V, corner_pairs, contact_pairs)
     slot_trims = node_trims(
         V, pairs, cuts, a.corner_slot(), a.labels, a.k, params.tol_overlap_um * 1e-6
     )
     ms = replace(ms, corner_trims_m=slot_trims)
     trims = ms.element_trims()
-    joints = contact_joints(V, contacts(optimized), corner_pairs, trims_m=trims)
+    joints = contact_joints(V, contact_pairs, corner_pairs, trims_m=trims)
     if slot_trims.any():
         call(
             progress,
