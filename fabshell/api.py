@@ -31,6 +31,7 @@ def run(
     release_corners: int | str = 0,
     formfound: bool = False,
     progress=None,
+    resume: str | Path | None = None,
     **parameters,
 ) -> RunResult:
     """Run the whole pipeline on ``source`` and return its :class:`~fabshell.pipeline.RunResult`.
@@ -43,7 +44,10 @@ def run(
     ``release_corners`` (edges, or ``"auto"``), ``formfound`` (the mesh is
     already form-found).  ``parameters``: any of :data:`fabshell.params.PARAMETERS`
     (``tol_congruence_mm=3.0``, ``max_attempts=500``, ...).  ``progress``: a
-    callable taking one line of text.
+    callable taking one line of text.  ``resume``: a package folder of an
+    earlier run of the same shell and parameters whose k search goes on
+    (``max_attempts`` larger than that run's), to the answer of a run given
+    that budget from the start.
     """
     from .errors import InputError
     from .io.cases import case_names
@@ -69,7 +73,14 @@ def run(
     rise = rise_m if rise_m is not None else shell.rise_m
     if rise is None and not formfound:
         rise = default_rise_m(shell.mesh)
-    return run_shell(shell, params, FormFindOptions(rise_m=rise), progress, formfound)
+    journal = None
+    if resume is not None:
+        from .io.journal import read_journal
+
+        journal = read_journal(resume)
+    return run_shell(
+        shell, params, FormFindOptions(rise_m=rise), progress, formfound, resume=journal
+    )
 
 
 def build123d_compound(folder: str | Path):

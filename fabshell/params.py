@@ -284,6 +284,17 @@ PARAMETERS: dict[str, Parameter] = {
         "with several paths, every second path takes the other one",
         "--guarded",
     ),
+    "local_merges": Parameter(
+        False,
+        None,
+        None,
+        "",
+        "optimize each merge over the region it touches (the merged sets' faces and the "
+        "faces next to them; every other vertex held), its result measured on the whole "
+        "shell; once every local attempt of a final pass has failed, its merges are tried "
+        "over the whole shell (docs/search.md)",
+        "--local-merges",
+    ),
 }
 
 
@@ -385,6 +396,7 @@ class RunParameters:
     workers: int = PARAMETERS["workers"].default
     search_paths: int = PARAMETERS["search_paths"].default
     guarded_merges: bool = PARAMETERS["guarded_merges"].default
+    local_merges: bool = PARAMETERS["local_merges"].default
     scheduler: str = PARAMETERS["scheduler"].default
 
     def __post_init__(self):

@@ -166,6 +166,7 @@ def run_shell(
     formfound: bool = False,
     start=None,
     search_hook=None,
+    resume=None,
 ) -> RunResult:
     """The whole pipeline of SPEC section 1 for one shell, stage by stage.
 
@@ -174,7 +175,9 @@ def run_shell(
     package of a run at stricter tolerances) the k search starts from when it
     meets these tolerances.  ``search_hook``: called with the
     :class:`~fabshell.search.MergeSearch` before it runs (the polish benchmark
-    polishes its answer again, :mod:`fabshell.bench.polish`).
+    polishes its answer again, :mod:`fabshell.bench.polish`).  ``resume``: the
+    :class:`~fabshell.search.journal.Journal` of an earlier run of this shell
+    (``--resume``): its search goes on from where that one stopped.
     """
     from .cad.occ import OCCDesign
     from .params import RunParameters
@@ -204,7 +207,7 @@ def run_shell(
     search = MergeSearch(planar, design, sym, params, progress=progress)
     if search_hook is not None:  # a benchmark's look at the search before the polish
         search_hook(search)
-    result = search.run(start=start)
+    result = search.run(start=start, resume=resume)
     timings["search"] = time.perf_counter() - t
     call(progress, f"k search: k = {result.k} ({result.established[:60]}...)")
     t = time.perf_counter()

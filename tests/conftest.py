@@ -45,3 +45,16 @@ def c2_48_package(tmp_path_factory):
     out = tmp_path_factory.mktemp("pkg") / "c2-48"
     code = main(["run", "c2-48", "--out", str(out), "--quiet"])
     return code, out, json.loads((out / "manifest.json").read_text())
+
+
+def same_answer(a, b) -> None:
+    """Two search results are the same: k, attempts read, sets, correspondences,
+    vertices and bevels, to the bit."""
+    assert a.k == b.k and a.extra["final_pass"]["attempts"] == b.extra["final_pass"]["attempts"]
+    for x, y in (
+        (a.state.orbit_label, b.state.orbit_label),
+        (a.state.orbit_perm, b.state.orbit_perm),
+        (a.state.x, b.state.x),
+        (a.state.slot_bevels, b.state.slot_bevels),
+    ):
+        np.testing.assert_array_equal(x, y)

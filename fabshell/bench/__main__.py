@@ -3,11 +3,13 @@
 import json
 import sys
 
+from .dask import dask_one
 from .export import export_one
 from .fea import fea_one
 from .files import files_one
 from .formfind import formfind_one
 from .joints import joints_one
+from .local import local_one
 from .optimizer import optimizer_one
 from .polish import polish_one
 from .runs import run_one
@@ -28,6 +30,10 @@ if __name__ == "__main__":
         print(json.dumps(fea_one(*rest), default=float))
     elif kind == "files-one":
         print(json.dumps(files_one(*rest), default=float))
+    elif kind == "dask-one":
+        print(json.dumps(dask_one(*rest), default=float))
+    elif kind == "local-one":
+        print(json.dumps(local_one(*rest), default=float))
     elif kind == "run-one":
         print(json.dumps(run_one(*rest), default=float))
     else:

@@ -91,8 +91,13 @@ def cmd_run(args) -> int:
             start = warm_start_from_manifest(load_manifest(start_from), str(start_from))
         except InspectionError as exc:
             raise InputError(f"--start-from: {exc}") from exc
+    resume = None
+    if getattr(args, "resume", None):
+        from ..io.journal import read_journal
+
+        resume = read_journal(args.resume)
     progress = Progress(enabled=False if args.quiet else None)
-    result = run_shell(shell, params, ff, progress, start=start)
+    result = run_shell(shell, params, ff, progress, start=start, resume=resume)
     effective = effective_config(shell, ff, params, out, brep, start_from)
     try:
         with staged_directory(out, args.force) as tmp:
@@ -398,6 +403,14 @@ def cmd_bench(args) -> int:
         from ..bench.plans import bench_plans
 
         return bench_plans(args.md, quiet=args.quiet, max_seconds=args.max_seconds or 120.0)
+    if args.what == "dask":
+        from ..bench.dask import bench_dask
+
+        return bench_dask(args.cases, args.md, quiet=args.quiet)
+    if args.what == "local":
+        from ..bench.local import bench_local
+
+        return bench_local(args.cases, args.md, quiet=args.quiet)
     if args.what == "files":
         from ..bench.files import bench_files
 

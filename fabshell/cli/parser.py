@@ -161,6 +161,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="start the k search from this package's sets and geometry (a run of the same "
         "shell at stricter tolerances): k never ends above its k",
     )
+    p.add_argument(
+        "--resume",
+        metavar="PACKAGE",
+        help="go on with the k search of this package (a run of the same shell and parameters "
+        "cut by its budget) with a larger --max-attempts: the answer of a run given that "
+        "budget from the start (with --force, PACKAGE may be --out)",
+    )
     _add_run_args(p)
     p.add_argument("--out", metavar="DIR", help="package folder (default exports/<name>)")
     p.add_argument("--force", action="store_true", help="replace an existing package")
@@ -234,11 +241,15 @@ def build_parser() -> argparse.ArgumentParser:
             "polish",
             "fea",
             "files",
+            "local",
+            "dask",
         ],
         help="which benchmark (plans: the user-plan corpus through the CLI and inspect; "
         "joints: the default packages' joints, run and inspected; polish: nlopt after the search; "
         "fea: the analysis model written and solved by CalculiX; files: the .3dm, drawings, site "
-        "files, GLB and HTML report, with the page's load in headless Chromium)",
+        "files, GLB and HTML report, with the page's load in headless Chromium; local: merges "
+        "optimized over the region they touch against the whole shell; dask: attempts per second "
+        "through the local pool and a local Dask cluster, and the data sent)",
     )
     p.add_argument(
         "--resume", action="store_true", help="run: keep rows of bench/out/run.json, add missing"

@@ -226,27 +226,10 @@ def node_trims(
     vertex slot of each element corner; ``labels (N,)``: each element's mold.
     """
     slots = np.zeros(4 * k)
-    pairs = np.asarray(pairs).reshape(-1, 2)
-    cuts = np.asarray(cuts, bool).reshape(-1, 2, 4)
-    caps = trim_caps(V)
-    cuts = cuts & (caps[pairs] > 0)  # (a corner that cannot be trimmed is not)
-    if not len(pairs):
-        return slots.reshape(k, 4)
-    zero = np.zeros((len(V), 4))
-    depth = body_depths_trimmed(V, zero, pairs[:, 0], pairs[:, 1])
-    over = np.flatnonzero((depth > tol_m) & cuts.any(axis=(1, 2)))
+    pairs, cuts, _, over, cap, depth_at = _overlapping(V, pairs, cuts, tol_m)
     if not over.size:
         return slots.reshape(k, 4)
     a, b = pairs[over, 0], pairs[over, 1]
-    cut = cuts[over].astype(float)  # (q, 2, 4)
-    cap = np.where(cuts[over], caps[pairs[over]], np.inf).min(axis=(1, 2))
-    Vq = np.concatenate([V[a], V[b]])
-    q = np.arange(len(over))
-
-    def depth_at(d):
-        T = np.concatenate([d[:, None] * cut[:, 0], d[:, None] * cut[:, 1]])
-        return body_depths_trimmed(Vq, T, q, len(q) + q)
-
     lo, hi = np.zeros(len(over)), cap.copy()
     # the target: a little inside the tolerance, so that the slot trims (at least
     # this) leave every pair within it after round-off
@@ -261,6 +244,63 @@ def node_trims(
         rows, corner = np.nonzero(cuts[over][:, side])
         np.maximum.at(slots, labels[el[rows]] * 4 + corner_slot[el[rows], corner], need[rows])
     return slots.reshape(k, 4)
+
+
+def _overlapping(V: np.ndarray, pairs, cuts, tol_m: float):
+    """The pairs of ``pairs`` that overlap deeper than ``tol_m`` untrimmed:
+    ``(pairs (p, 2), cuts (p, 2, 4) where a trim may cut, depths (p,), the overlapping
+    pairs with a corner to cut (q,), their largest uniform trim (q,), depth_at)``;
+    ``depth_at(d (q,))`` their depths with trim ``d`` at each of their cut corners."""
+    pairs = np.asarray(pairs).reshape(-1, 2)
+    cuts = np.asarray(cuts, bool).reshape(-1, 2, 4)
+    caps = trim_caps(V)
+    cuts = cuts & (caps[pairs] > 0)  # (a corner that cannot be trimmed is not)
+    zero = np.zeros((len(V), 4))
+    depth = body_depths_trimmed(V, zero, pairs[:, 0], pairs[:, 1]) if len(pairs) else np.zeros(0)
+    over = np.flatnonzero((depth > tol_m) & cuts.any(axis=(1, 2)))
+    cut = cuts[over].astype(float)  # (q, 2, 4)
+    cap = np.where(cuts[over], caps[pairs[over]], np.inf).min(axis=(1, 2))
+    Vq = np.concatenate([V[pairs[over, 0]], V[pairs[over, 1]]])
+    q = np.arange(len(over))
+
+    def depth_at(d):
+        T = np.concatenate([d[:, None] * cut[:, 0], d[:, None] * cut[:, 1]])
+        return body_depths_trimmed(Vq, T, q, len(q) + q)
+
+    return pairs, cuts, depth, over, cap, depth_at
+
+
+def depths_most_trimmed(
+    V: np.ndarray,
+    pairs,
+    cuts,
+    corner_slot: np.ndarray,
+    labels: np.ndarray,
+    k: int,
+    check=None,
+) -> np.ndarray:
+    """``(m,)``: how deep the pairs ``check`` (indices into ``pairs (p, 2)``; default
+    all) of elements ``V (N, 8, 3)`` interpenetrate (m; <= 0 apart) with every
+    mold corner slot trimmed as far as any pair of ``pairs`` could ask of it
+    (each pair's cap, :func:`trim_caps`, at each corner of ``cuts`` it may cut):
+    :func:`node_trims` never trims more, so a pair deeper than the overlap
+    tolerance here overlaps in the package whatever it trims (``joints_overlap``
+    fails).  ``corner_slot``, ``labels``, ``k``: as for :func:`node_trims`."""
+    pairs = np.asarray(pairs).reshape(-1, 2)
+    cuts = np.asarray(cuts, bool).reshape(-1, 2, 4)
+    check = np.arange(len(pairs)) if check is None else np.asarray(check, np.int64)
+    if not check.size:
+        return np.zeros(0)
+    caps = trim_caps(V)
+    cuts = cuts & (caps[pairs] > 0)
+    cap = np.where(cuts, caps[pairs], np.inf).min(axis=(1, 2))
+    slots = np.zeros(4 * k)
+    for side in (0, 1):
+        rows, corner = np.nonzero(cuts[:, side])
+        el = pairs[rows, side]
+        np.maximum.at(slots, labels[el] * 4 + corner_slot[el, corner], cap[rows])
+    most = element_trims(slots.reshape(k, 4), corner_slot, labels)
+    return body_depths_trimmed(V, most, pairs[check, 0], pairs[check, 1])
 
 
 def overlap_cuts(V: np.ndarray, corner_pairs: np.ndarray, contacts: np.ndarray):

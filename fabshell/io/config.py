@@ -128,6 +128,7 @@ RUN_SECTIONS = {
         "workers",
         "search_paths",
         "guarded_merges",
+        "local_merges",
         "scheduler",
         "w_similarity",
         "w_approximation",

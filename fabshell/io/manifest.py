@@ -270,6 +270,8 @@ def build_manifest(r) -> dict:
         "k_search_paths": r.search.extra.get("paths"),
         # the search's k whose package missed a tolerance, and what (None: not so)
         "k_stepped_back_from": r.search.extra.get("stepped_back_from"),
+        # a search resumed from an earlier one's journal (--resume): what it replayed
+        "k_search_resumed": _resumed(r.search.journal),
         "feasible": bool(r.metrics.feasible and form_ok and joints_ok),
         "failing": list(
             dict.fromkeys(  # joints_open / joints_bearing: in both, once
@@ -335,6 +337,13 @@ def load_manifest(path: str | Path) -> dict:
         if key not in doc:
             raise InspectionError(f"{path}: the manifest has no {key!r}")
     return doc
+
+
+def _resumed(journal) -> dict | None:
+    """What a resumed search took from its journal (None: not resumed)."""
+    if journal is None or not journal.summary()["journal_attempts"]:
+        return None
+    return journal.summary() | {"journal": journal.source}
 
 
 def warm_start_from_manifest(doc: dict, source: str):

@@ -57,6 +57,10 @@ def write_package(
     if effective is not None:
         manifest["effective_config"] = effective
     write_meshes(folder, r)
+    if r.search.journal is not None:  # what a later run resumes the search from
+        from .journal import JOURNAL_FILE, write_journal
+
+        write_journal(folder / JOURNAL_FILE, r.search.journal)
     if brep:
         manifest["files"] = write_fabrication_files(folder, manifest, progress)
     write_json(folder / "manifest.json", manifest)

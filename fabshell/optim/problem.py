@@ -106,6 +106,7 @@ class CongruenceProblem(ResidualRows, SmoothFunctions):
         fixed_bevels: np.ndarray | None = None,
         param: SymmetricParam | None = None,
         by_orbits: bool = False,
+        free_touched: bool = False,
     ):
         """``active_vertices (n,) bool``: only these vertices move (a local problem
         around a merge).  ``free_sets (k,) bool``: the sets whose mold features
@@ -121,7 +122,12 @@ class CongruenceProblem(ResidualRows, SmoothFunctions):
         surface is symmetric to round-off): the objective, the aggregated
         constraints, the maxima and the normal equations of least squares are
         those of the whole shell, for 1/g of the work.  Not with a local
-        problem."""
+        problem.
+
+        ``free_touched`` (a local problem): every set with a moving face gets
+        free mold features (``free_sets`` is then ignored); its faces that do not
+        move are held but evaluated, so its mold stays congruent to all of its
+        faces."""
         self.mesh = mesh
         self.design = design
         self.assignment = assignment
@@ -162,17 +168,19 @@ class CongruenceProblem(ResidualRows, SmoothFunctions):
             self.beta_a = self.beta_b = np.zeros(0, np.int64)
         self.has_target = ~((mesh.tags == VertexTag.SUPPORT) & ~mesh.boundary_vertex_mask)
         # ---- active subsets
-        if self.local:
-            self.F = np.flatnonzero(self.moving[self.faces].any(axis=1))
-        else:
-            self.F = np.arange(self.N)
+        in_F = self.moving[self.faces].any(axis=1) if self.local else np.ones(self.N, bool)
         touched = np.zeros(k, bool)
-        touched[labels[self.F]] = True
-        self.free_sets = touched.copy() if free_sets is None else np.asarray(free_sets, bool)
-        if self.local and free_sets is None:
-            self.free_sets = np.zeros(k, bool)
-        in_F = np.zeros(self.N, bool)
-        in_F[self.F] = True
+        touched[labels[in_F]] = True
+        if self.local and free_touched:
+            self.free_sets = touched.copy()
+            # a free set's faces that do not move stay in the problem, held: its
+            # mold must stay congruent to them (and its means include them)
+            in_F |= self.free_sets[labels]
+        elif self.local:
+            self.free_sets = np.zeros(k, bool) if free_sets is None else np.asarray(free_sets, bool)
+        else:
+            self.free_sets = touched.copy() if free_sets is None else np.asarray(free_sets, bool)
+        self.F = np.flatnonzero(in_F)
         bad = self.free_sets & (np.bincount(labels[in_F], minlength=k) < self.counts)
         if bad.any():
             raise ValueError("a free set has faces outside the active region")

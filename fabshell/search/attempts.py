@@ -1,10 +1,11 @@
 """Trying merges (a mixin of :class:`~fabshell.search.merge.MergeSearch`).
 
 :meth:`Attempts.attempt` optimizes one state with some sets merged and measures
-it; the rest runs attempts one by one or streamed through forked worker
-processes (:mod:`fabshell.search.workers`), the first feasible one in
-candidate order kept, groups run ahead while the parent reads results, and
-counts what was read against ``max_attempts``.
+it; :meth:`Attempts.read_attempt` reads one in this process through the
+search's journal; batches of merges are split where they fail, their groups
+run ahead in the workers while the parent optimizes (single merges in order
+are :mod:`fabshell.search.streams`); every read counts against
+``max_attempts``.
 
 ``attempt`` is ~140 lines: one attempt's steps (the merged labels, the
 start, the problem, the optimizer options of its kind, the optimization,
@@ -24,12 +25,11 @@ from ..optim import (
     CongruenceProblem,
     optimize,
 )
-from . import workers
 from .evaluator import ShellEvaluator
+from .journal import JournalEntry, attempt_key, state_digest
 from .state import (
     SearchRecord,
     SearchState,
-    Stop,
 )
 from .workers import _attempt_in_worker, _batch_in_worker
 
@@ -47,6 +47,7 @@ class Attempts:
         give_up: bool = False,
         mu0: float | None = None,
         guarded: bool | None = None,
+        whole: bool = False,
     ):
         """Merge ``pairs`` and optimize from ``st``; returns (new state or None, metrics, result).
 
@@ -69,6 +70,9 @@ class Attempts:
         misses them (``return_within``).  Whether it is kept is decided by the
         measure of its solids, as always.
 
+        ``whole``: the whole shell's problem even with ``local_merges`` (the final
+        pass's whole-shell stage).
+
         The metrics returned: None for an attempt given up (not measured) or
         with degenerate elements, the :class:`VertexMetrics` for one whose
         vertices already fail (its solids are not built), else the
@@ -80,7 +84,7 @@ class Attempts:
         lab, perm = self.merged_state(st, pairs)
         a = self.evaluator.assignment(lab, perm)
         merged = {int(lab[c.orbit_a]) for c in pairs}
-        prob = self.problem(a, st, lab, None if thorough else merged)
+        prob = self.problem(a, st, lab, None if thorough or whole else merged)
         if thorough:
             prob.opt = replace(
                 self.opt,
@@ -153,6 +157,11 @@ class Attempts:
             if m_lp is not None and ShellEvaluator.keeps(m_lp, res.worst):
                 metrics, bevels, ok = m_lp, b_lp, True
                 note += " (minimax bevels)"
+        stuck = self.evaluator.untrimmable(res.vertices, a, bevels, st) if ok else 0
+        # elements meeting at a node that no corner trim parts: the package would
+        # fail joints_overlap (c2-3072 after 1,000 attempts: 16 pairs, 14.7 mm)
+        stuck_note = [f"joints_overlap ({stuck} node pairs no corner trim parts)"] if stuck else []
+        ok = ok and not stuck
         if metrics is None:
             self.records.append(
                 SearchRecord(
@@ -171,7 +180,9 @@ class Attempts:
                 if ok
                 else " (fails: "
                 + ", ".join(
-                    metrics.failing() + [f"optimizer {k}" for k, v in res.worst.items() if v > 1.0]
+                    metrics.failing()
+                    + stuck_note
+                    + [f"optimizer {k}" for k, v in res.worst.items() if v > 1.0]
                 )
                 + ")"
             )
@@ -181,6 +192,53 @@ class Attempts:
         if ok:
             return SearchState(lab, perm, res.vertices, bevels), metrics, (prob, res, a)
         return None, metrics, (prob, res, a)
+
+    def read_attempt(
+        self,
+        st: SearchState,
+        pairs,
+        note: str,
+        give_up: bool = False,
+        mu0: float | None = None,
+        guarded: bool | None = None,
+        batch: bool = False,
+        whole: bool = False,
+    ) -> tuple[SearchState | None, list, tuple | None]:
+        """One attempt read in this process, through the search's journal
+        (:mod:`fabshell.search.journal`): ``(new state or None, its records, the
+        indices into pairs that a failed batch found violated, or None)``.
+
+        When resuming, an attempt the journal has next and that failed is answered
+        from it (not optimized); a kept one is optimized again and checked against
+        it.  ``batch``: a failed result's violated merges are needed
+        (:meth:`implicated`).  The other arguments are :meth:`attempt`'s."""
+        j = self.journal
+        lsq = self.guarded if guarded is None else guarded
+        key = attempt_key(st, pairs, give_up, mu0, lsq, whole)
+        entry = j.take(key) if j is not None else None
+        if entry is not None and entry.kept is None:
+            self.attempts_read += 1
+            self.records.extend(entry.records)
+            j.replayed += 1
+            j.add(entry)
+            return None, list(entry.records), entry.implicated
+        n0 = len(self.records)
+        new, _, info = self.attempt(
+            st, pairs, note, give_up=give_up, mu0=mu0, guarded=guarded, whole=whole
+        )
+        bad = None
+        if new is None and batch:
+            bad = tuple(sorted(self.implicated(st, *info, pairs)))
+        if j is not None:
+            if entry is not None:
+                j.confirm_kept(entry, new)
+            self._journal_add(key, new, self.records[n0:], bad)
+        return new, self.records[n0:], bad
+
+    def _journal_add(self, key: str, new, records, implicated=None) -> None:
+        if self.journal is not None:
+            kept = None if new is None else state_digest(new)
+            self.journal.add(JournalEntry(key, kept, tuple(records), implicated))
 
     def implicated(
         self, st: SearchState, prob: CongruenceProblem, res, a: Assignment, pairs
@@ -210,162 +268,6 @@ class Attempts:
             if int(a.labels[f]) in bad_sets:
                 out.add(i)
         return out
-
-    def attempt_each(
-        self,
-        st: SearchState,
-        groups: list,
-        note: str,
-        mu0: float | None = None,
-        guarded: bool | None = None,
-    ) -> SearchState | None:
-        """Try each merge group (a pair and its mirror image) alone from ``st`` in this
-        process, in order, up to the first feasible one; the infeasible ones are
-        marked failed.  (Several processes: :meth:`attempt_stream`.)"""
-        for grp in groups:
-            new, _, _ = self.attempt(st, grp, note, give_up=True, mu0=mu0, guarded=guarded)
-            self._outcome(st, grp, new, self.records[-1], mu0, guarded)
-            if new is not None:
-                self.version += 1
-                call(self.progress, f"k search: k = {new.k} feasible")
-                return new
-        return None
-
-    def _outcome(
-        self, st: SearchState, grp: list, new, rec: SearchRecord, mu0, guarded=None
-    ) -> None:
-        """Book a single merge's attempt from ``st``: how far it missed, and when it
-        failed, that it did (with the default damping; a near miss, measured and
-        failed, is offered to the heavier damping's pass), or, with ``mu0``, that the
-        heavier damping failed too, or, with ``guarded`` other than the path's, that
-        the other least squares failed too."""
-        key = self.pair_key(st, grp[0])
-        if guarded is not None and guarded != self.guarded:
-            if new is None:
-                self.other_failed[key] = self.version
-            return
-        if mu0 is not None:
-            if new is None:
-                self.heavy_failed[key] = self.version
-            return
-        self.missed_by[key] = self._missed(new, rec)
-        if new is None:
-            self._fail(st, grp[0])
-            if "surface_deviation_m" in rec.metrics:  # measured: not given up
-                self.near_miss[key] = self.version
-
-    def attempt_stream(
-        self,
-        st: SearchState,
-        cands: list,
-        note: str,
-        stop: Stop,
-        resolve: bool = False,
-        ahead: int | None = None,
-        mu0: float | None = None,
-        guarded: bool | None = None,
-    ) -> tuple[SearchState | None, int]:
-        """Try each candidate merge (with its mirror image) alone from ``st``, in order,
-        until one is feasible or ``stop`` is reached; returns that state (or
-        None) and how many failed before it.  ``resolve``: recompute each pair's
-        correspondence for ``st`` first (as a round does); ``ahead``: attempts in
-        flight (default three per worker); ``mu0``: the attempts' first damping
-        (:meth:`attempt`; the near misses' pass); ``guarded``: their least squares
-        (default: the path's; the other one in the final pass's last stage).
-
-        The final pass, and a round's single merges: in the worker processes, a
-        few attempts ahead of the one whose result is read next, so that a
-        worker that finishes starts the next attempt at once (two at a time
-        with a wait for the slower of each two left the cores idle a third of
-        the time on c2-768).  Deterministic all the same: results are read in
-        order, the first feasible one wins, the failures before it are marked
-        failed, and the attempts after it are dropped unread (they would be
-        tried again from the new geometry)."""
-
-        def group(c) -> list:
-            grp = self.with_mirror(st, c)
-            return (self._resolve_groups(st, [grp]) or [grp])[0] if resolve else grp
-
-        failed = 0
-        if self.workers <= 1:
-            for c in cands:
-                if stop.reached(self.attempts_read):
-                    break
-                new = self.attempt_each(st, [group(c)], note, mu0, guarded)
-                if new is not None:
-                    return new, failed
-                failed += 1
-            return None, failed
-        from collections import deque
-
-        pool = self._worker_pool()
-        call(self.progress, f"k search: k = {st.k}, {len(cands)} single merges, {note}")
-        todo = iter(cands)
-        pending: deque = deque()
-        ahead = 3 * self.workers if ahead is None else ahead
-        lsq = self.guarded if guarded is None else guarded
-
-        def submit() -> None:
-            while len(pending) < ahead and not stop.reached(self.attempts_read + len(pending)):
-                c = next(todo, None)
-                if c is None:
-                    return
-                grp = group(c)
-                pending.append((grp, pool.submit(_attempt_in_worker, st, grp, note, mu0, lsq)))
-
-        submit()
-        winner = None
-        while pending:
-            if stop.attempts_reached(self.attempts_read):
-                break  # the attempts after the budget are not read (the clock's are)
-            grp, future = pending.popleft()
-            new, recs = future.result()
-            self.attempts_read += 1
-            self.records.extend(recs)
-            self._outcome(st, grp, new, recs[-1], mu0, guarded)
-            if new is not None:
-                winner = new
-                break
-            failed += 1
-            submit()
-        for _, future in pending:  # not read: cancelled, or left to finish unread
-            future.cancel()
-        if winner is not None:
-            self.version += 1
-            call(self.progress, f"k search: k = {winner.k} feasible")
-        return winner, failed
-
-    def close_workers(self) -> None:
-        """Shut the worker processes down (they are forked again when next needed)."""
-        if self._pool is not None:
-            self._pool.shutdown(cancel_futures=True)
-            self._pool = None
-
-    @property
-    def pending_run_ahead(self) -> int:
-        """Groups run ahead in the workers whose results were not read yet."""
-        return len(self._ahead)
-
-    def _worker_pool(self):
-        """The worker processes (forked on first use: they inherit this search), or
-        with a ``scheduler`` a Dask cluster, the search sent to its workers once
-        (:class:`~fabshell.search.dask_pool.DaskPool`)."""
-        if self._pool is None and self.params.scheduler:
-            from .dask_pool import DaskPool
-
-            call(
-                self.progress, f"k search: attempts on the Dask cluster at {self.params.scheduler}"
-            )
-            pool = DaskPool(self.params.scheduler, self.workers)
-            pool.send(self)
-            self._pool = pool
-        if self._pool is None:
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor
-
-            workers.WORKER_SEARCH = self
-            self._pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("fork"))
-        return self._pool
 
     def fresh_projection_starts(self) -> None:
         """Forget the closest-point queries' warm starts: each attempt's first
@@ -401,11 +303,14 @@ class Attempts:
             ahead_note, future = ahead
             new, recs, *more = future.result()
             self.attempts_read += 1
-            bad_flat = more[0] if more else None
-            self.records.extend(
+            bad_flat = tuple(sorted(more[0])) if more and more[0] is not None else None
+            recs = [
                 replace(rec, note=rec.note.replace(ahead_note, note + ", run ahead", 1))
                 for rec in recs
-            )
+            ]
+            self.records.extend(recs)
+            key = attempt_key(st, flat, len(groups) == 1, None, self.guarded)
+            self._journal_add(key, new, recs, bad_flat)
         else:
             if self.workers > 1 and len(groups) in (2, 3):
                 h = len(groups) // 2
@@ -415,7 +320,9 @@ class Attempts:
             elif self.workers > 1 and len(groups) >= 4 and not self._ahead:
                 # the first half of its bisection, on the core the batch leaves idle
                 self._run_ahead(st, groups[: len(groups) // 2], note)
-            new, _, info = self.attempt(st, flat, note, give_up=len(groups) == 1)
+            new, _, bad_flat = self.read_attempt(
+                st, flat, note, give_up=len(groups) == 1, batch=len(groups) > 1
+            )
         if new is not None:
             self.version += 1
             call(self.progress, f"k search: k = {new.k} feasible")
@@ -423,9 +330,6 @@ class Attempts:
         if len(groups) == 1:
             self._outcome(st, groups[0], None, self.records[-1], None)
             return st, 0, 1
-        if bad_flat is None:
-            prob, res, a = info
-            bad_flat = self.implicated(st, prob, res, a, flat)
         starts = np.cumsum([0] + [len(g) for g in groups])
         bad = [
             i
@@ -460,6 +364,8 @@ class Attempts:
         path: :meth:`_try_groups_from` reads it where it would have made it,
         and drops it unread where the path goes elsewhere."""
         key = repr(groups)
+        if self.journal is not None and self.journal.replaying:
+            return  # resuming: the journal answers, in this process
         if key not in self._ahead:
             ahead_note = f"{note}, ahead"
             pool = self._worker_pool()

@@ -17,11 +17,21 @@ import time
 
 from .state import (
     SearchResult,
+    SearchState,
 )
 
 
 class Conclusion:
     """The search's result from its final state: counts, the text, the record."""
+
+    def _failed_nearest(self, st: SearchState, failed: dict) -> int:
+        """How many merges of each set with its ``verify_neighbors`` nearest ``failed``
+        (a pair key -> geometry version book) holds as failed on this geometry."""
+        return sum(
+            1
+            for c in self.candidates(st, {}, self.tuning.verify_neighbors)
+            if failed.get(self.pair_key(st, c), -1) == self.version
+        )
 
     def _conclude(
         self,
@@ -50,15 +60,18 @@ class Conclusion:
         misses = "the one near miss" if n_heavy == 1 else f"the {n_heavy} near misses"
         retries = [f"{misses} among them a second time, with a heavier damping"] if n_heavy else []
         # the last stage: the 2-nearest merges once more with the other least squares
-        n_other = sum(
-            1
-            for c in self.candidates(st, {}, self.tuning.verify_neighbors)
-            if self.other_failed.get(self.pair_key(st, c), -1) == self.version
-        )
+        n_other = self._failed_nearest(st, self.other_failed)
         if n_other:
             retries.append(
                 f"then the {n_other} merges of each set with its {self.tuning.verify_neighbors} "
                 f"nearest once more, with the {self._other_lsq} least squares"
+            )
+        n_whole = self._failed_nearest(st, self.whole_failed)
+        if n_whole:
+            retries.append(
+                f"the {n_whole} merges of each set with its {self.tuning.verify_neighbors} "
+                "nearest once more, optimized over the whole shell (the others over the "
+                "region each touches)"
             )
         again = f" ({'; '.join(retries)})" if retries else ""
         every_pair = self.reach >= st.k - 1
@@ -131,6 +144,7 @@ class Conclusion:
             "attempts": self.attempts_read,
             "near_misses_retried_infeasible": n_heavy,
             "other_least_squares_infeasible": n_other,
+            "whole_shell_infeasible": n_whole,
             "complete_at_s": {
                 ("all" if r >= st.k - 1 else str(r)): round(t, 3) for r, t in passes.items()
             },
@@ -149,6 +163,7 @@ class Conclusion:
             extra={"final_pass": final_pass}
             | ({"warm_start": self.warm_start} if self.warm_start else {})
             | ({"paths": paths} if len(paths) > 1 else {}),
+            journal=self.journal,
             earlier=tuple(
                 sorted(
                     (s for s in reversed(self.kept_states) if s is not st and s.k > st.k),

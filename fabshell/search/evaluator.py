@@ -30,8 +30,9 @@ class ShellEvaluator:
 
     ``tol``: the optimizer's internal targets (:func:`~fabshell.search.internal_tolerances`);
     ``mirror``: merges keep the shell mirror-symmetric (the problem moves vertices
-    only in the fully symmetric subspace); ``local``: a merge's problem moves only
-    the vertices of the merged sets' faces and their neighbours.
+    only in the fully symmetric subspace); ``local``: a single merge's problem moves
+    only the vertices of the merged sets' faces and their neighbours
+    (:meth:`problem`).
 
     Its measures start their closest-point queries afresh (on the height field,
     from each point's own x, y), so that a measure's last bits depend on the
@@ -63,6 +64,9 @@ class ShellEvaluator:
         # the vertices measured against the surface: all but the interior supports
         self._surface_vertices = np.flatnonzero(~((mesh.tags == 2) & ~mesh.boundary_vertex_mask))
         self._symmetric_param = None
+        # (state, (its element vertices, pair -> depth most trimmed)): the last asked
+        self._elements_of = (None, None)
+        self._node_topology = None  # (pairs meeting at a vertex, contacts) of the mesh
 
     def assignment(self, label, orbit_perm) -> Assignment:
         """Face-level assignment from set labels and correspondences of the orbits."""
@@ -163,9 +167,12 @@ class ShellEvaluator:
         """The optimization problem for assignment ``a`` (orbit labels ``lab``) from
         state ``st``, with the optimizer ``options``.
 
-        ``merged_sets``: the sets just formed by merging; then the problem is
-        local: only the vertices of their faces and of the faces next to them
-        move, their mold features are free, every other set keeps its shape.
+        ``merged_sets``: the sets just formed by merging; then, with ``local``,
+        the problem is local: only the vertices of their faces and of the faces
+        next to them move; every set with a face that moves has free mold
+        features, its faces that do not move held but evaluated; every other set
+        keeps its shape and bevels (a local feasible point is a feasible point
+        of the whole shell, which the measure confirms).
         """
         if self._symmetric_param is None:
             from ..optim import optimization_free_mask
@@ -179,15 +186,13 @@ class ShellEvaluator:
         fixed = np.zeros((a.k, 4))
         fixed[lab] = st.slot_bevels[st.orbit_label]
         kw = {"fixed_bevels": fixed}
-        if merged_sets is not None and self.local:
+        if merged_sets and self.local:
             faces = np.isin(a.labels, list(merged_sets))
             ring = np.unique(np.r_[np.flatnonzero(faces), self.mesh.face_neighbors[faces].ravel()])
             ring = ring[ring >= 0]
             active = np.zeros(self.mesh.n_vertices, bool)
             active[self.mesh.faces[ring].ravel()] = True
-            free = np.zeros(a.k, bool)
-            free[list(merged_sets)] = True
-            kw.update(active_vertices=active, free_sets=free)
+            kw.update(active_vertices=active, free_touched=True)
         else:
             # one item per orbit of the rotations: the same problem for 1/g of the work
             kw.update(by_orbits=True)
@@ -244,6 +249,57 @@ class ShellEvaluator:
             return None, None
         m_lp, _ = self.measure(x, a, b_lp, vertex_part=vertex_part)
         return m_lp, b_lp
+
+    def elements(self, x: np.ndarray, a: Assignment, slot_bevels: np.ndarray) -> np.ndarray:
+        """``(N, 8, 3)``: the element solids' corners of ``x`` with ``slot_bevels``."""
+        mesh = self.mesh.with_vertices(x)
+        ms = build_molds(mesh, x, a, slot_bevels, self.params.thickness_m, self.mode)
+        return ms.elements.vertices
+
+    def untrimmable(
+        self, x: np.ndarray, a: Assignment, slot_bevels: np.ndarray, st: SearchState
+    ) -> int:
+        """How many more pairs of elements of ``x`` than of the state ``st`` the
+        attempt started from, among those that meet at a node (or at a dart's
+        notch), interpenetrate deeper than the overlap tolerance even with every
+        mold corner trimmed as far as the package could
+        (:func:`fabshell.elements.trims.depths_most_trimmed`): a package with such
+        a pair fails ``joints_overlap``, so the search keeps no merge that adds one.
+
+        Relative to ``st`` because the orbits' own geometry can have such pairs
+        (c2-768: 8, up to 4.2 mm with the most trim; its packages, merged
+        further, have none), which every whole-shell attempt moves a little: a
+        merge is refused for adding to them, not for moving them.  Only
+        the pairs with an element that differs from ``st`` are measured, so a
+        local merge costs what it touches (c2-3072's 6,010 node pairs: 0.6 s);
+        the search's solids are not yet set back for the joints (the package's
+        are), and the package is measured again."""
+        from ..elements.trims import depths_most_trimmed
+
+        tol = self.params.tol_overlap_um * 1e-6
+        old_key, old = self._elements_of
+        if old_key is not st:
+            a0 = self.assignment(st.orbit_label, st.orbit_perm)
+            V0 = self.elements(st.x, a0, st.slot_bevels)
+            pairs0, cuts0 = self._node_pairs(V0)
+            d0 = depths_most_trimmed(V0, pairs0, cuts0, a0.corner_slot(), a0.labels, a0.k)
+            old = (V0, dict(zip(map(tuple, pairs0.tolist()), d0, strict=True)))
+            self._elements_of = (st, old)
+        V = self.elements(x, a, slot_bevels)
+        pairs, cuts = self._node_pairs(V)
+        near = np.flatnonzero(np.any(V != old[0], axis=(1, 2))[pairs].any(axis=1))
+        d = depths_most_trimmed(V, pairs, cuts, a.corner_slot(), a.labels, a.k, near)
+        before = np.array([old[1].get(tuple(p), -np.inf) for p in pairs[near].tolist()])
+        return max(0, int(np.count_nonzero(d > tol)) - int(np.count_nonzero(before > tol)))
+
+    def _node_pairs(self, V: np.ndarray):
+        """:func:`~fabshell.elements.trims.overlap_cuts` of elements ``V``."""
+        from ..elements.metrics import contacts, vertex_pairs
+        from ..elements.trims import overlap_cuts
+
+        if self._node_topology is None:
+            self._node_topology = (vertex_pairs(self.mesh), contacts(self.mesh))
+        return overlap_cuts(V, *self._node_topology)
 
     @staticmethod
     def keeps(metrics: Metrics | VertexMetrics | None, worst: dict[str, float]) -> bool:

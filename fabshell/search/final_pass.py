@@ -34,6 +34,16 @@ class FinalPass:
             if self.other_failed.get(self.pair_key(st, c), -1) != self.version
         ]
 
+    def _whole_stage(self, st: SearchState) -> list:
+        """With ``local_merges``, once every local attempt of the pass failed: the
+        candidates of the 2-nearest pass, in its order of shape, that the whole
+        shell's problem has not yet failed on this geometry."""
+        return [
+            c
+            for c in self.candidates(st, {}, self.tuning.verify_neighbors)
+            if self.whole_failed.get(self.pair_key(st, c), -1) != self.version
+        ]
+
     def carried_near_misses(self, st: SearchState, cands: list) -> list:
         """The final pass's first tries on a new geometry after the heavier damping found
         the last merge: the next few candidates (in order) that were near misses on an

@@ -40,6 +40,7 @@ from .candidates import CandidateOrder
 from .established import Conclusion
 from .evaluator import ShellEvaluator
 from .final_pass import FinalPass
+from .journal import Journal, search_fingerprint
 from .paths import Paths
 from .state import (
     InBook,
@@ -50,11 +51,12 @@ from .state import (
     Stop,
     WarmStart,
 )
+from .streams import Streams
 from .targets import give_up_limits, internal_tolerances
 from .tuning import SearchTuning
 
 
-class MergeSearch(CandidateOrder, Attempts, FinalPass, Paths, Conclusion):
+class MergeSearch(CandidateOrder, Attempts, Streams, FinalPass, Paths, Conclusion):
     """Runs the search on a planarized, exactly symmetric mesh."""
 
     def __init__(
@@ -91,6 +93,7 @@ class MergeSearch(CandidateOrder, Attempts, FinalPass, Paths, Conclusion):
         # Keep the shell mirror-symmetric: merges go in mirror pairs, and the
         # optimizer moves vertices only in the fully symmetric subspace.
         self.mirror = has_mirror if mirror_symmetric is None else (mirror_symmetric and has_mirror)
+        local = local or bool(params.local_merges)
         self.evaluator = ShellEvaluator(mesh, design, sym, params, self.tol, self.mirror, local)
         self.records: list[SearchRecord] = []
         self.workers = params.search_workers
@@ -114,6 +117,8 @@ class MergeSearch(CandidateOrder, Attempts, FinalPass, Paths, Conclusion):
         # back to when the final state's package, measured on its set-back solids,
         # misses a tolerance the search's estimate met (SearchResult.earlier)
         self.kept_states: deque[SearchState] = deque(maxlen=self.tuning.kept_states)
+        # the attempts read, in order (a resumed search replays an earlier one's)
+        self.journal: Journal | None = None
         e = mesh.edges
         mid = 0.5 * (mesh.vertices[e[:, 0]] + mesh.vertices[e[:, 1]])
         self._chord_points = len(mid)
@@ -124,7 +129,7 @@ class MergeSearch(CandidateOrder, Attempts, FinalPass, Paths, Conclusion):
         without its pool, its progress reporter, its attempts in flight and its
         records (a worker keeps only those of the attempt it runs)."""
         state = self.__dict__.copy()
-        state.update(_pool=None, progress=None, _ahead={}, records=[])
+        state.update(_pool=None, progress=None, _ahead={}, records=[], journal=None)
         return state
 
     # ----------------------------------------------------------- plumbing
@@ -219,10 +224,47 @@ class MergeSearch(CandidateOrder, Attempts, FinalPass, Paths, Conclusion):
                         bevels = b_lp
         return SearchState(lab, perm, self.mesh.vertices.copy(), bevels)
 
-    def run(self, max_seconds: float | None = None, start: WarmStart | None = None) -> SearchResult:
+    def run(
+        self,
+        max_seconds: float | None = None,
+        start: WarmStart | None = None,
+        resume: Journal | None = None,
+    ) -> SearchResult:
+        """The search (:meth:`_run`).  ``resume``: the journal of an earlier search
+        of this shell with these parameters (:func:`~fabshell.search.journal.read_journal`),
+        e.g. one cut by a smaller ``max_attempts``: its attempts are replayed
+        (:mod:`fabshell.search.journal`) and the search goes on from where it
+        stopped, with the answer a search given this budget from the start gives.
+        :class:`InputError` when the journal is of another shell or parameters."""
+        fingerprint = search_fingerprint(self.mesh, self.params, start)
+        if resume is not None:
+            resume.check(fingerprint)
+        self.journal = Journal(fingerprint, resume.entries if resume is not None else None)
+        self.journal.source = resume.source if resume is not None else ""
+        if resume is not None:
+            call(
+                self.progress,
+                f"k search: resuming the search of {resume.source} ({len(resume.entries)} "
+                "attempts: the failed ones replayed, the kept ones optimized again)",
+            )
         plain = self.progress  # _run adds the budget to its lines
         try:
-            return self._run(max_seconds, start)
+            result = self._run(max_seconds, start)
+            if resume is not None:
+                s = self.journal.summary()
+                gone = s["departed_at"]
+                call(
+                    self.progress,
+                    f"k search: {s['replayed_failed']} attempts replayed, {s['recomputed_kept']} "
+                    "kept ones optimized again"
+                    + (
+                        f"; the search left the journal at its attempt {gone + 1} (from there "
+                        "it optimized every attempt)"
+                        if gone is not None
+                        else ""
+                    ),
+                )
+            return result
         finally:
             self.progress = plain
             self.close_workers()
@@ -255,7 +297,7 @@ class MergeSearch(CandidateOrder, Attempts, FinalPass, Paths, Conclusion):
         self._record(st.k, m0.feasible, m0, time.perf_counter() - t, 0, "symmetry orbits")
         call(self.progress, f"k search: {st.k} symmetry orbits, feasible={m0.feasible}")
         if not m0.feasible:  # cannot happen for an exactly symmetric mesh; try to repair
-            new, _, _ = self.attempt(st, [], "orbits optimized")
+            new, _, _ = self.read_attempt(st, [], "orbits optimized")
             st = new if new is not None else st
         self.warm_start = None
         warm = None
@@ -327,6 +369,7 @@ class MergeSearch(CandidateOrder, Attempts, FinalPass, Paths, Conclusion):
     near_miss = InBook("near_miss")
     heavy_failed = InBook("heavy_failed")
     other_failed = InBook("other_failed")
+    whole_failed = InBook("whole_failed")
     version = InBook("version")
     pass_complete = InBook("pass_complete")
     pass_complete_k = InBook("pass_complete_k")
@@ -383,6 +426,7 @@ class MergeSearch(CandidateOrder, Attempts, FinalPass, Paths, Conclusion):
                     self.carried_version = self.version  # once per geometry
                     carried = self.carried_near_misses(st, cands)
                 other = False  # the last stage: the path's other least squares
+                whole = False  # with local_merges: the 2-nearest over the whole shell
                 if carried:
                     todo, heavy = carried, True
                 else:
@@ -406,6 +450,13 @@ class MergeSearch(CandidateOrder, Attempts, FinalPass, Paths, Conclusion):
                             if self.near_miss.get(key := self.pair_key(st, c), -1) == self.version
                             and self.heavy_failed.get(key, -1) != self.version
                         ]
+                    if not todo and self.evaluator.local:
+                        # every local attempt failed: the 2-nearest merges over the
+                        # whole shell, which can relax it around a merge (near k_min
+                        # the local problem loses merges it keeps, docs/search.md); a
+                        # success continues the pass, with local problems again
+                        todo = self._whole_stage(st)
+                        whole, heavy = bool(todo), False
                 if not todo:
                     # when this geometry's pass at this reach was complete (seconds since
                     # the search began): at the end, the time k_min was established
@@ -441,10 +492,12 @@ class MergeSearch(CandidateOrder, Attempts, FinalPass, Paths, Conclusion):
                     f"final pass ({self.tuning.verify_neighbors if other else self.reach} nearest)"
                     + (", earlier near misses first" if carried else "")
                     + (", heavier damping" if heavy else "")
-                    + (f", {self._other_lsq} least squares" if other else ""),
+                    + (f", {self._other_lsq} least squares" if other else "")
+                    + (", whole shell" if whole else ""),
                     stop,
                     mu0=self.tuning.near_miss_mu0 if heavy else None,
                     guarded=(not self.guarded) if other else None,
+                    whole=whole,
                 )
                 if new is None:
                     continue

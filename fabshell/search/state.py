@@ -122,6 +122,9 @@ class SearchResult:
     # measured on its final solids (after the joints' setbacks, which the search
     # estimates from its unset-back solids)
     earlier: tuple[SearchState, ...] = ()
+    # the attempts the search read, in order (fabshell.search.journal.Journal): what
+    # a later run resumes from
+    journal: object = None
 
     @property
     def k(self) -> int:
@@ -160,7 +163,8 @@ class PathBook:
     Pair keys map to the ``version`` (kept merges so far on this path) of the
     geometry an event happened on: ``failed`` (and ``tries``, how often),
     ``near_miss`` (measured, not given up), ``heavy_failed`` (the heavier
-    damping failed too), ``other_failed`` (the other least squares failed too);
+    damping failed too), ``other_failed`` (the other least squares failed too),
+    ``whole_failed`` (with ``local_merges``: the whole shell's problem failed too);
     ``missed_by``: how far the pair's last single attempt missed, in units of the
     reported tolerances (0 kept).  ``reach``: nearest sets per set in the final
     pass; ``pass_complete``: reach -> seconds at which the pass at
@@ -176,6 +180,7 @@ class PathBook:
     near_miss: dict = field(default_factory=dict)
     heavy_failed: dict = field(default_factory=dict)
     other_failed: dict = field(default_factory=dict)
+    whole_failed: dict = field(default_factory=dict)
     version: int = 0
     carried_version: int = -1
     heavy_found_last: bool = False

@@ -12,14 +12,20 @@ WORKER_SEARCH = None
 
 
 def _attempt_in_worker(
-    st: SearchState, pairs, note: str, mu0: float | None = None, guarded: bool = False
+    st: SearchState,
+    pairs,
+    note: str,
+    mu0: float | None = None,
+    guarded: bool = False,
+    whole: bool = False,
 ):
     """One attempt in a worker: (new state or None, its records).  ``guarded``:
-    the parent's path's least squares (the worker was forked before the path began)."""
+    the parent's path's least squares (the worker was forked before the path began);
+    ``whole``: the whole shell's problem (:meth:`Attempts.attempt`)."""
     s = WORKER_SEARCH
     s.progress = None  # only the parent reports progress
     s.records = []
-    new, _, _ = s.attempt(st, pairs, note, give_up=True, mu0=mu0, guarded=guarded)
+    new, _, _ = s.attempt(st, pairs, note, give_up=True, mu0=mu0, guarded=guarded, whole=whole)
     return new, list(s.records)
 
 

@@ -10,6 +10,7 @@ from fabshell.cad.export import make_solid, solid_volume
 from fabshell.elements.metrics import volumes
 from fabshell.elements.trims import (
     body_depths_trimmed,
+    depths_most_trimmed,
     node_trims,
     nominal_corners,
     overlap_cuts,
@@ -66,6 +67,33 @@ def test_two_elements_crossing_at_a_node_are_trimmed_apart():
     d = T[0, 2]
     assert solid_volume(a) == pytest.approx(H - 0.5 * d**2 * H, rel=1e-9)
     assert solid_volumes(V, T)[0] == pytest.approx(solid_volume(a), rel=1e-12)
+
+
+def test_overlaps_no_trim_within_the_cap_parts_are_found():
+    """The search refuses a merge whose package would fail joints_overlap: pairs that
+    even the most trim within a quarter of the shorter edge cannot part.  A 5 cm
+    crossing of 1 m elements: parted (cap 0.25); of 0.15 m elements (cap 0.0375):
+    not; with no corner that may be cut: the whole 0.05; and the small
+    pair parted when another pair of the same molds trims the shared slots further."""
+    pair = np.array([[0, 2, 1, 0]])
+    none = np.zeros((0, 4), int)
+    own = (np.tile(np.arange(4), (2, 1)), np.array([0, 1]), 2)
+    big = np.stack([_box(0.0, 1.0, 0.0, 1.0), _box(0.95, 2.0, 0.95, 2.0)])
+    assert depths_most_trimmed(big, *overlap_cuts(big, pair, none), *own)[0] <= 0
+    small = np.stack([_box(0.85, 1.0, 0.85, 1.0), _box(0.95, 1.1, 0.95, 1.1)])
+    pairs, cuts = overlap_cuts(small, pair, none)
+    # cut along x + y = 2 - d and 1.9 + d at d = 0.0375: 0.025 apart in x + y, left
+    left = (0.1 - 2 * 0.0375) / np.sqrt(2)
+    assert depths_most_trimmed(small, pairs, cuts, *own)[0] == pytest.approx(left, abs=1e-9)
+    uncut = depths_most_trimmed(small, pairs, np.zeros_like(cuts), *own)[0]
+    assert uncut == pytest.approx(0.05, abs=1e-12)
+    four = np.stack([*small, _box(2.0, 3.0, 2.0, 3.0), _box(2.95, 4.0, 2.95, 4.0)])
+    pairs, cuts = overlap_cuts(four, np.array([[0, 2, 1, 0], [2, 2, 3, 0]]), none)
+    shared = (np.tile(np.arange(4), (4, 1)), np.array([0, 1, 0, 1]), 2)
+    assert np.all(depths_most_trimmed(four, pairs, cuts, *shared) <= 0)
+    assert node_trims(four, pairs, cuts, *shared[:2], 2, 1e-6)[0, 2] == pytest.approx(
+        0.05, abs=1e-6
+    )
 
 
 def test_trimmed_points_faces_and_the_corners_found_again():

@@ -125,6 +125,39 @@ def test_local_problem_gradients(rng):
     assert np.abs(fd_directional(p.residuals, z, D) - ref).max() <= 1e-6 * np.abs(ref).max()
 
 
+def test_local_problem_with_the_touched_sets_free(rng):
+    """``free_touched``: every set with a moving face gets free mold features and all
+    its faces are evaluated, the ones that do not move held; its residual rows and
+    Jacobian agree with finite differences, the held faces' rows do not change with
+    z, and its scaled violations of those faces are the whole problem's at the
+    same point."""
+    p0 = problem("c2-192", 20)
+    m, sym, ds = shell("c2-192")
+    act = np.zeros(m.n_vertices, bool)
+    act[m.faces[p0.labels == 0].ravel()] = True
+    p = problem("c2-192", 20, active_vertices=act, free_touched=True)
+    moving = p.moving[m.faces].any(axis=1)
+    free = np.unique(p0.labels[moving])
+    assert np.array_equal(np.flatnonzero(p.free_sets), free) and len(free) < p.k
+    assert np.array_equal(p.F, np.flatnonzero(np.isin(p0.labels, free) | moving))
+    held = np.isin(p.F, np.flatnonzero(~moving))
+    assert held.any()  # free sets with faces outside the region
+    z = (
+        p.initial_z()
+        + rng.normal(scale=0.01, size=p.nz) * np.r_[np.ones(p.ny + p.nbeta), np.zeros(p.nL)]
+    )
+    D = directions(rng, p.nz)
+    ref = (p.jacobian(z) @ D.T).T
+    assert np.abs(fd_directional(p.residuals, z, D) - ref).max() <= 1e-6 * np.abs(ref).max()
+    # the held faces' planarity does not move, and is the whole shell's
+    c = p.scaled_violations(z)["planarity"]
+    c0 = p.scaled_violations(p.initial_z())["planarity"]
+    assert np.array_equal(c[held], c0[held])
+    whole = problem("c2-192", 20, start=p.vertices(z))
+    cw = whole.scaled_violations(whole.initial_z())["planarity"]
+    assert np.allclose(cw[p.F], c, rtol=1e-12, atol=1e-15)
+
+
 @pytest.mark.parametrize(
     "name, k, mode, mirror", [("c2-48", 9, "mold", False), ("c2-192", 20, "prism", True)]
 )

@@ -4,7 +4,7 @@ import re
 
 import numpy as np
 import pytest
-from conftest import formfound
+from conftest import formfound, same_answer
 
 from fabshell.elements.metrics import VertexMetrics
 from fabshell.params import RunParameters
@@ -686,19 +686,6 @@ def test_a_final_pass_merge_continues_the_pass_from_its_geometry():
     m, _ = s.evaluator.measure(r.state.x, a, r.state.slot_bevels)
     assert m.feasible and a.k == r.k
     assert not s.candidates(r.state, {k for k, v in s.failed.items() if v == s.version}, 2)
-
-
-def same_answer(a, b) -> None:
-    """Two search results are the same: k, attempts read, sets, correspondences,
-    vertices and bevels, to the bit."""
-    assert a.k == b.k and a.extra["final_pass"]["attempts"] == b.extra["final_pass"]["attempts"]
-    for x, y in (
-        (a.state.orbit_label, b.state.orbit_label),
-        (a.state.orbit_perm, b.state.orbit_perm),
-        (a.state.x, b.state.x),
-        (a.state.slot_bevels, b.state.slot_bevels),
-    ):
-        np.testing.assert_array_equal(x, y)
 
 
 def test_one_worker_and_two_give_the_same_answer_to_the_bit():
