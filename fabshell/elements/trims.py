@@ -246,15 +246,20 @@ def node_trims(
     return slots.reshape(k, 4)
 
 
+def _cuttable(V: np.ndarray, pairs, cuts):
+    """``(pairs (p, 2), cuts (p, 2, 4), caps (N, 4))``: the corners of ``cuts`` a trim
+    may cut (a corner that cannot be trimmed, :func:`trim_caps` 0, is not)."""
+    pairs = np.asarray(pairs).reshape(-1, 2)
+    caps = trim_caps(V)
+    return pairs, np.asarray(cuts, bool).reshape(-1, 2, 4) & (caps[pairs] > 0), caps
+
+
 def _overlapping(V: np.ndarray, pairs, cuts, tol_m: float):
     """The pairs of ``pairs`` that overlap deeper than ``tol_m`` untrimmed:
     ``(pairs (p, 2), cuts (p, 2, 4) where a trim may cut, depths (p,), the overlapping
     pairs with a corner to cut (q,), their largest uniform trim (q,), depth_at)``;
     ``depth_at(d (q,))`` their depths with trim ``d`` at each of their cut corners."""
-    pairs = np.asarray(pairs).reshape(-1, 2)
-    cuts = np.asarray(cuts, bool).reshape(-1, 2, 4)
-    caps = trim_caps(V)
-    cuts = cuts & (caps[pairs] > 0)  # (a corner that cannot be trimmed is not)
+    pairs, cuts, caps = _cuttable(V, pairs, cuts)
     zero = np.zeros((len(V), 4))
     depth = body_depths_trimmed(V, zero, pairs[:, 0], pairs[:, 1]) if len(pairs) else np.zeros(0)
     over = np.flatnonzero((depth > tol_m) & cuts.any(axis=(1, 2)))
@@ -286,13 +291,10 @@ def depths_most_trimmed(
     :func:`node_trims` never trims more, so a pair deeper than the overlap
     tolerance here overlaps in the package whatever it trims (``joints_overlap``
     fails).  ``corner_slot``, ``labels``, ``k``: as for :func:`node_trims`."""
-    pairs = np.asarray(pairs).reshape(-1, 2)
-    cuts = np.asarray(cuts, bool).reshape(-1, 2, 4)
+    pairs, cuts, caps = _cuttable(V, pairs, cuts)
     check = np.arange(len(pairs)) if check is None else np.asarray(check, np.int64)
     if not check.size:
         return np.zeros(0)
-    caps = trim_caps(V)
-    cuts = cuts & (caps[pairs] > 0)
     cap = np.where(cuts, caps[pairs], np.inf).min(axis=(1, 2))
     slots = np.zeros(4 * k)
     for side in (0, 1):

@@ -17,21 +17,11 @@ import time
 
 from .state import (
     SearchResult,
-    SearchState,
 )
 
 
 class Conclusion:
     """The search's result from its final state: counts, the text, the record."""
-
-    def _failed_nearest(self, st: SearchState, failed: dict) -> int:
-        """How many merges of each set with its ``verify_neighbors`` nearest ``failed``
-        (a pair key -> geometry version book) holds as failed on this geometry."""
-        return sum(
-            1
-            for c in self.candidates(st, {}, self.tuning.verify_neighbors)
-            if failed.get(self.pair_key(st, c), -1) == self.version
-        )
 
     def _conclude(
         self,
@@ -60,13 +50,13 @@ class Conclusion:
         misses = "the one near miss" if n_heavy == 1 else f"the {n_heavy} near misses"
         retries = [f"{misses} among them a second time, with a heavier damping"] if n_heavy else []
         # the last stage: the 2-nearest merges once more with the other least squares
-        n_other = self._failed_nearest(st, self.other_failed)
+        n_other = sum(self.nearest_failed(st, self.other_failed)[1])
         if n_other:
             retries.append(
                 f"then the {n_other} merges of each set with its {self.tuning.verify_neighbors} "
                 f"nearest once more, with the {self._other_lsq} least squares"
             )
-        n_whole = self._failed_nearest(st, self.whole_failed)
+        n_whole = sum(self.nearest_failed(st, self.whole_failed)[1])
         if n_whole:
             retries.append(
                 f"the {n_whole} merges of each set with its {self.tuning.verify_neighbors} "

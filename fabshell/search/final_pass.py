@@ -24,25 +24,21 @@ class FinalPass:
         """The name of the least squares the path's single merges do not use."""
         return "default" if self.guarded else "guarded"
 
-    def _other_stage(self, st: SearchState) -> list:
-        """The final pass's last stage on ``st``, once every pair of sets has been
-        tried: the candidates of the 2-nearest pass, in its order of shape, that
-        the path's other least squares has not yet failed on this geometry."""
-        return [
-            c
-            for c in self.candidates(st, {}, self.tuning.verify_neighbors)
-            if self.other_failed.get(self.pair_key(st, c), -1) != self.version
-        ]
+    def nearest_failed(self, st: SearchState, failed: dict) -> tuple[list, list[bool]]:
+        """The candidates of the 2-nearest pass on ``st``, in its order of shape, and
+        for each whether ``failed`` (a pair key -> geometry version book) holds it
+        as failed on this geometry."""
+        cands = self.candidates(st, {}, self.tuning.verify_neighbors)
+        return cands, [failed.get(self.pair_key(st, c), -1) == self.version for c in cands]
 
-    def _whole_stage(self, st: SearchState) -> list:
-        """With ``local_merges``, once every local attempt of the pass failed: the
-        candidates of the 2-nearest pass, in its order of shape, that the whole
-        shell's problem has not yet failed on this geometry."""
-        return [
-            c
-            for c in self.candidates(st, {}, self.tuning.verify_neighbors)
-            if self.whole_failed.get(self.pair_key(st, c), -1) != self.version
-        ]
+    def _not_failed(self, st: SearchState, failed: dict) -> list:
+        """The 2-nearest pass's candidates on ``st`` that ``failed`` does not hold as
+        failed on this geometry: the final pass's last stage with the path's other
+        least squares (``other_failed``), once every pair of sets has been tried,
+        or with ``local_merges`` its whole-shell stage (``whole_failed``), once
+        every local attempt of the pass failed."""
+        cands, gone = self.nearest_failed(st, failed)
+        return [c for c, g in zip(cands, gone, strict=True) if not g]
 
     def carried_near_misses(self, st: SearchState, cands: list) -> list:
         """The final pass's first tries on a new geometry after the heavier damping found

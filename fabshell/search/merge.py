@@ -455,7 +455,7 @@ class MergeSearch(CandidateOrder, Attempts, Streams, FinalPass, Paths, Conclusio
                         # whole shell, which can relax it around a merge (near k_min
                         # the local problem loses merges it keeps, docs/search.md); a
                         # success continues the pass, with local problems again
-                        todo = self._whole_stage(st)
+                        todo = self._not_failed(st, self.whole_failed)
                         whole, heavy = bool(todo), False
                 if not todo:
                     # when this geometry's pass at this reach was complete (seconds since
@@ -470,7 +470,11 @@ class MergeSearch(CandidateOrder, Attempts, Streams, FinalPass, Paths, Conclusio
                         # with the path's other least squares (the guarded one keeps
                         # merges the default loses, docs/optimizer.md); a success
                         # continues the pass
-                        todo = self._other_stage(st) if self.tuning.other_stage else []
+                        todo = (
+                            self._not_failed(st, self.other_failed)
+                            if self.tuning.other_stage
+                            else []
+                        )
                         if not todo:
                             break
                         other, heavy = True, False
