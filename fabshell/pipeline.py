@@ -421,18 +421,41 @@ def _step_back(search, result, polish, final, planar, params, design, occ, progr
     """The search's answer met every tolerance as the search measures (its joints'
     setbacks estimated, NumPy distances), its package does not (the setbacks
     built, OCCT distances; c2-768 at 5,500 attempts: widest joint 9.99 mm
-    estimated, 10.07 mm built, tolerance 10): step back to the newest earlier
-    state the search kept whose package meets them all
-    (:attr:`~fabshell.search.SearchResult.earlier`).  Returns ``(result, polish,
-    final measure)``: the first that meets them, else the answer's as it was."""
+    estimated, 10.07 mm built, tolerance 10).  First the answer's own bevels
+    instead of the polish's minimax bevels (c2-3072 after 1,000 local attempts:
+    bearing 0.498 with the minimax bevels, whose corner trims at the nodes cut it,
+    0.508 with its own), then each earlier state the search kept, newest first
+    (:attr:`~fabshell.search.SearchResult.earlier`), polished, then as kept.
+    Returns ``(result, polish, final measure)``: the first that meets them all,
+    else the answer's as it was."""
     missed = ", ".join(final[2].failing()) or "joints_overlap"
-    for st in result.earlier:
+    for st in (result.state, *result.earlier):
         a = search.evaluator.assignment(st.orbit_label, st.orbit_perm)
-        metrics, ms = search.evaluator.measure(st.x, a, st.slot_bevels, chord=True)
-        back = replace(result, state=st, assignment=a, molds=ms, metrics=metrics)
-        x, bevels, polish_back = _polish(search, back, params, progress)
-        measured = _final_measure(planar, x, a, bevels, params, search, design, occ, progress)
-        if _package_meets(measured, params):
+        if st is result.state:
+            back, tries = result, []
+        else:
+            metrics, ms = search.evaluator.measure(st.x, a, st.slot_bevels, chord=True)
+            back = replace(result, state=st, assignment=a, molds=ms, metrics=metrics)
+            tries = [_polish(search, back, params, progress)]
+        unpolished = {"kept": False, "package_missed": missed}
+        if not tries or not (
+            np.array_equal(tries[0][0], st.x) and np.array_equal(tries[0][1], st.slot_bevels)
+        ):
+            tries.append(
+                (st.x, st.slot_bevels, {**(tries[0][2] if tries else polish), **unpolished})
+            )
+        for x, bevels, polish_back in tries:
+            measured = _final_measure(planar, x, a, bevels, params, search, design, occ, progress)
+            if not _package_meets(measured, params):
+                continue
+            if st is result.state:
+                call(progress, f"k search: k = {st.k} misses {missed} polished; meets it as kept")
+                est = (
+                    f"k = {st.k}: with the polish's bevels its package misses {missed} "
+                    "measured on its final solids; with the bevels the search kept it meets "
+                    f"every tolerance. The search: {result.established}"
+                )
+                return replace(result, established=est), polish_back, measured
             call(progress, f"k search: k = {result.k} misses {missed} on its package; k = {st.k}")
             est = (
                 f"k = {st.k}, stepped back from the search's k = {result.k}: the package of "

@@ -87,3 +87,44 @@ def test_an_answer_whose_package_misses_steps_back_to_an_earlier_kept_state(c2_4
     )
     assert back.state is res.earlier[-1] and back.k == res.earlier[-1].k
     assert measured[2].joints_open_mm.value <= 1e-6 and _package_meets(measured, tighter)
+
+
+def test_a_package_the_polish_spoils_is_given_with_the_bevels_the_search_kept(c2_48):
+    """The polish's minimax bevels narrow the joints but can lower the bearing
+    (their corner trims): with a bearing tolerance between the two packages'
+    measures, the pipeline gives the answer's k with the bevels the search kept,
+    not an earlier state."""
+    from dataclasses import replace
+
+    from fabshell.cad.occ import OCCDesign
+    from fabshell.pipeline import _final_measure, _package_meets, _step_back
+
+    r, search, params = c2_48
+    res = r.search
+    st = res.state
+    occ = OCCDesign(r.design)
+    x, bevels, polish = _polish(search, res, params, None)
+    assert not np.array_equal(bevels, st.slot_bevels)  # the minimax bevels replaced them
+
+    def package(x, bevels, p):
+        return _final_measure(r.planar, x, res.assignment, bevels, p, search, r.design, occ)
+
+    polished = package(x, bevels, params)[2].joints_bearing.value
+    kept = package(st.x, st.slot_bevels, params)[2].joints_bearing.value
+    assert polished < kept  # c2-48: 0.941 against 0.970
+    strict = replace(params, tol_bearing=0.5 * (polished + kept))
+    final = package(x, bevels, strict)
+    assert final[2].failing() == ["joints_bearing"]
+    back, polish_back, measured = _step_back(
+        search, res, polish, final, r.planar, strict, r.design, occ, None
+    )
+    assert back.state is st and back.k == res.k
+    assert polish_back["kept"] is False and polish_back["package_missed"] == "joints_bearing"
+    assert _package_meets(measured, strict)
+    # the package's solids are the kept bevels', and bear as measured: recomputed
+    # from its solids and their corner trims
+    optimized, ms = measured[0], measured[1]
+    assert np.array_equal(ms.bevels, st.slot_bevels)
+    J = contact_joints(ms.elements.vertices, contacts(optimized), trims_m=ms.element_trims())
+    assert J.bearing_min.min() == pytest.approx(kept, abs=1e-9) and kept >= strict.tol_bearing
+    assert back.established.startswith(f"k = {res.k}: with the polish's bevels its package misses")

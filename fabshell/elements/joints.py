@@ -272,20 +272,70 @@ def set_back(
         deficit = np.maximum(deficit, body)
         if deficit.max(initial=0.0) <= tol_m or round_ == max_rounds - 1:
             break  # (after the last round the setbacks are those ms was built with)
-        more = np.zeros_like(setbacks)
-        # half the deficit on each side, and a margin of tol_m so that round-off
-        # does not leave it just below zero
-        np.maximum.at(more, sa, 0.5 * deficit + tol_m)
-        np.maximum.at(more, sb, 0.5 * deficit + tol_m)
-        # never more than max_mend_m beyond the nominal half joint in all: a larger
-        # setback would eat small elements away instead of closing a joint
-        setbacks = np.minimum(
-            setbacks + np.where(more > tol_m, more, 0.0), 0.5 * float(joint_m) + max_mend_m
-        )
-        setbacks = even_corners(setbacks, *corners, max_mend_m)
+        setbacks = _raised(setbacks, deficit, sa, sb, corners, joint_m, tol_m, max_mend_m)
     V = ms.elements.vertices
     J = replace(J, corner_depth_m=body_depths(V, corner_pairs[:, 0], corner_pairs[:, 2]))
     return setbacks.reshape(a.k, 4), ms, J
+
+
+def _raised(setbacks, deficit, sa, sb, corners, joint_m, tol_m, max_mend_m) -> np.ndarray:
+    """One round of :func:`set_back`: the slots' setbacks ``(4 k,)`` raised by half
+    the ``deficit (c,)`` of every contact ``sa``/``sb`` is in, corners evened."""
+    more = np.zeros_like(setbacks)
+    # half the deficit on each side, and a margin of tol_m so that round-off
+    # does not leave it just below zero
+    np.maximum.at(more, sa, 0.5 * deficit + tol_m)
+    np.maximum.at(more, sb, 0.5 * deficit + tol_m)
+    # never more than max_mend_m beyond the nominal half joint in all: a larger
+    # setback would eat small elements away instead of closing a joint
+    setbacks = np.minimum(
+        setbacks + np.where(more > tol_m, more, 0.0), 0.5 * float(joint_m) + max_mend_m
+    )
+    return even_corners(setbacks, *corners, max_mend_m)
+
+
+def bearing_set_back(
+    mesh,
+    x: np.ndarray,
+    assignment,
+    slot_bevels: np.ndarray,
+    thickness_m: float,
+    bevel_mode,
+    joint_m: float,
+    J: Joints,
+    tol_m: float = 1e-6,
+    max_mend_m: float = 5e-3,
+) -> np.ndarray:
+    """``(c,)``: each contact's bearing fraction (``Joints.bearing_min``) once the
+    first round of :func:`set_back` has set the molds' side faces back for the
+    negative gaps of ``J``, the joints of the solids built without setbacks
+    (``joint_m``: the nominal joint, which opens each gap by about as much).
+
+    A setback moves a short side face along its neighbour's and can leave it
+    bearing on too little of it: c2-3072 after 1,000 local attempts bore 0.505
+    without setbacks, 0.483 with the first round, and the package's eight rounds
+    changed nothing more.  Only the gaps are mended, not the bodies'
+    overlap, which a tenth of the cost measures and which did not exceed a gap's
+    deficit at any of its 6,000 contacts."""
+    from .metrics import contacts
+    from .molds import build_molds
+
+    a = assignment
+    pairs = contacts(mesh)
+    slot = a.side_slot()
+    sa = a.labels[pairs[:, 0]] * 4 + slot[pairs[:, 0], pairs[:, 1]]
+    sb = a.labels[pairs[:, 2]] * 4 + slot[pairs[:, 2], pairs[:, 3]]
+    # the nominal joint opens every gap by about joint_m (both side faces set back
+    # by half of it), so the first round's deficits are those beyond it
+    gap = J.gap_min_m + float(joint_m)
+    deficit = np.where(np.isnan(gap), 0.0, np.maximum(0.0, -gap))
+    if deficit.max(initial=0.0) <= tol_m and joint_m == 0.0:
+        return J.bearing_min
+    setbacks = np.full(4 * a.k, 0.5 * float(joint_m))
+    corners = _corner_links(x[mesh.faces], a)
+    setbacks = _raised(setbacks, deficit, sa, sb, corners, joint_m, tol_m, max_mend_m)
+    ms = build_molds(mesh, x, a, slot_bevels, thickness_m, bevel_mode, setbacks.reshape(a.k, 4))
+    return contact_joints(ms.elements.vertices, pairs, bodies=False).bearing_min
 
 
 def _corner_links(face_points: np.ndarray, a) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -157,11 +157,17 @@ class Attempts:
             if m_lp is not None and ShellEvaluator.keeps(m_lp, res.worst):
                 metrics, bevels, ok = m_lp, b_lp, True
                 note += " (minimax bevels)"
-        stuck = self.evaluator.untrimmable(res.vertices, a, bevels, st) if ok else 0
+        V = self.evaluator.elements(res.vertices, a, bevels) if ok else None
+        stuck = self.evaluator.untrimmable(res.vertices, a, bevels, st, V) if ok else 0
         # elements meeting at a node that no corner trim parts: the package would
         # fail joints_overlap (c2-3072 after 1,000 attempts: 16 pairs, 14.7 mm)
         stuck_note = [f"joints_overlap ({stuck} node pairs no corner trim parts)"] if stuck else []
         ok = ok and not stuck
+        # contacts the package's setbacks would leave short of the bearing
+        short = self.evaluator.short_bearings(res.vertices, a, bevels, st, V) if ok else 0
+        if short:
+            stuck_note.append(f"joints_bearing ({short} contacts short once set back)")
+        ok = ok and not short
         if metrics is None:
             self.records.append(
                 SearchRecord(

@@ -67,6 +67,7 @@ class ShellEvaluator:
         # (state, (its element vertices, pair -> depth most trimmed)): the last asked
         self._elements_of = (None, None)
         self._node_topology = None  # (pairs meeting at a vertex, contacts) of the mesh
+        self._bearings_of = (None, 0)  # (state, its contacts short of the bearing set back)
 
     def assignment(self, label, orbit_perm) -> Assignment:
         """Face-level assignment from set labels and correspondences of the orbits."""
@@ -257,7 +258,12 @@ class ShellEvaluator:
         return ms.elements.vertices
 
     def untrimmable(
-        self, x: np.ndarray, a: Assignment, slot_bevels: np.ndarray, st: SearchState
+        self,
+        x: np.ndarray,
+        a: Assignment,
+        slot_bevels: np.ndarray,
+        st: SearchState,
+        V: np.ndarray | None = None,
     ) -> int:
         """How many more pairs of elements of ``x`` than of the state ``st`` the
         attempt started from, among those that meet at a node (or at a dart's
@@ -273,7 +279,8 @@ class ShellEvaluator:
         the pairs with an element that differs from ``st`` are measured, so a
         local merge costs what it touches (c2-3072's 6,010 node pairs: 0.6 s);
         the search's solids are not yet set back for the joints (the package's
-        are), and the package is measured again."""
+        are), and the package is measured again.  ``V``: :meth:`elements` of ``x``,
+        if built already."""
         from ..elements.trims import depths_most_trimmed
 
         tol = self.params.tol_overlap_um * 1e-6
@@ -285,12 +292,58 @@ class ShellEvaluator:
             d0 = depths_most_trimmed(V0, pairs0, cuts0, a0.corner_slot(), a0.labels, a0.k)
             old = (V0, dict(zip(map(tuple, pairs0.tolist()), d0, strict=True)))
             self._elements_of = (st, old)
-        V = self.elements(x, a, slot_bevels)
+        V = self.elements(x, a, slot_bevels) if V is None else V
         pairs, cuts = self._node_pairs(V)
         near = np.flatnonzero(np.any(V != old[0], axis=(1, 2))[pairs].any(axis=1))
         d = depths_most_trimmed(V, pairs, cuts, a.corner_slot(), a.labels, a.k, near)
         before = np.array([old[1].get(tuple(p), -np.inf) for p in pairs[near].tolist()])
         return max(0, int(np.count_nonzero(d > tol)) - int(np.count_nonzero(before > tol)))
+
+    def short_bearings(
+        self,
+        x: np.ndarray,
+        a: Assignment,
+        slot_bevels: np.ndarray,
+        st: SearchState,
+        V: np.ndarray | None = None,
+    ) -> int:
+        """How many more contacts of ``x`` than of the state ``st`` the attempt
+        started from bear on less than the bearing tolerance once the molds' side
+        faces are set back for their negative gaps
+        (:func:`fabshell.elements.joints.bearing_set_back`, the first round of the
+        package's setbacks): the search's measure has no setbacks, and c2-3072's
+        package after 1,000 local attempts, set back up to 2.7 mm, bore on 0.483
+        of a face where the search had measured 0.505, so its k and the eight
+        states before it failed ``joints_bearing``.  Relative to ``st`` as
+        :meth:`untrimmable` is; whole shell, because a setback is shared by every
+        member of a mold (0.14 s at c2-3072).  ``V``: :meth:`elements` of ``x``."""
+        from ..elements.joints import bearing_set_back, contact_joints
+        from ..elements.metrics import contacts
+
+        tol = self.params.tolerances.bearing_min
+        if tol is None:
+            return 0
+        pairs = contacts(self.mesh)
+
+        def short(x, a, slot_bevels, V):
+            V = self.elements(x, a, slot_bevels) if V is None else V
+            J = contact_joints(V, pairs, bodies=False)
+            b = bearing_set_back(
+                self.mesh.with_vertices(x),
+                x,
+                a,
+                slot_bevels,
+                self.params.thickness_m,
+                self.mode,
+                self.params.joint_mm * 1e-3,
+                J,
+            )
+            return int(np.count_nonzero(b < tol))
+
+        if self._bearings_of[0] is not st:
+            a0 = self.assignment(st.orbit_label, st.orbit_perm)
+            self._bearings_of = (st, short(st.x, a0, st.slot_bevels, None))
+        return max(0, short(x, a, slot_bevels, V) - self._bearings_of[1])
 
     def _node_pairs(self, V: np.ndarray):
         """:func:`~fabshell.elements.trims.overlap_cuts` of elements ``V``."""

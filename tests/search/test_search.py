@@ -704,3 +704,36 @@ def test_one_worker_and_two_give_the_same_answer_to_the_bit():
         for res in (one, two)
     ]
     assert notes[0] == notes[1]
+
+
+def test_no_merge_is_kept_whose_contacts_the_setbacks_leave_short_of_the_bearing():
+    """The search measures its solids without the package's setbacks, which move
+    short side faces along their neighbours: a merge is refused when, set back as
+    the package's first round sets them, more contacts bear on less than the
+    tolerance than before it.  c2-192 with a bearing tolerance of 0.95 has such a
+    merge in 300 attempts; its answer's solids, set back by the package's own
+    :func:`set_back` (every round), bear on at least 0.95 at every contact."""
+    from fabshell.elements.joints import bearing_set_back, contact_joints, set_back
+    from fabshell.elements.metrics import contacts
+
+    s = _search(1, "c2-192", max_attempts=300, max_seconds=1e5, tol_bearing=0.95)
+    r = s.run()
+    short = [rec for rec in r.records if "contacts short once set back" in rec.note]
+    assert short and not any(rec.feasible for rec in short)
+    # what the search measures without the setbacks met the tolerance
+    assert all(rec.metrics["joints_bearing"] >= 0.95 for rec in short)
+    st, a = r.state, r.assignment
+    mesh = s.mesh.with_vertices(st.x)
+    pairs = contacts(mesh)
+    built = (s.params.thickness_m, s.mode, s.params.joint_mm * 1e-3)
+    setbacks, ms, _ = set_back(mesh, st.x, a, st.slot_bevels, *built)
+    assert setbacks.max() > 1e-3  # the answer's negative gaps are set back
+    bearing = contact_joints(ms.elements.vertices, pairs, bodies=False).bearing_min
+    assert bearing.min() >= 0.95
+    # the search's estimate is the package's first round, to round-off
+    V = s.evaluator.elements(st.x, a, st.slot_bevels)
+    J = contact_joints(V, pairs, bodies=False)
+    first = bearing_set_back(mesh, st.x, a, st.slot_bevels, *built, J)
+    _, ms2, _ = set_back(mesh, st.x, a, st.slot_bevels, *built, max_rounds=2)
+    two = contact_joints(ms2.elements.vertices, pairs, bodies=False).bearing_min
+    np.testing.assert_allclose(first, two, rtol=0, atol=1e-12)
