@@ -274,17 +274,23 @@ def _hold_form(shell, relaxed: QuadMesh, planar: QuadMesh, params, progress, tim
     """The planar shell held to the form found (SPEC section 7), faired where its faces
     tilt: ``(planar mesh, FairingResult, FormKept)``.  Raises :class:`FormError`
     for faces turned over in plan or made triangles, and for a form not kept."""
-    if shell.source.get("released_supports"):
-        release_hint = "release more of each corner (--release-corners with more edges)"
+    if "case" in shell.source:  # a built-in case: its supports are not the user's to change
+        remedy = "try another --level (a built-in case keeps its own supports)"
+    elif shell.source.get("released_supports"):
+        remedy = (
+            "release more of each corner (--release-corners with more edges), support fewer "
+            "sides, or try another --level"
+        )
     else:
-        release_hint = "release the corners (--release-corners)"
+        remedy = (
+            "release the corners (--release-corners), support fewer sides, or try another --level"
+        )
     folded = folded_in_plan(relaxed, planar)
     if folded.size:
         raise FormError(
             f"planarization turned faces {format_ids(folded)} over in plan (seen from above they "
             "face the other way), so the planar shell is no longer a height field over its plan. "
-            f"Planar quads cannot follow this form on these supports: {release_hint}, support "
-            "fewer sides, or try another --level"
+            f"Planar quads cannot follow this form on these supports: {remedy}"
         )
 
     def refuse_degenerate(shell: QuadMesh, stage_name: str) -> None:
@@ -293,8 +299,8 @@ def _hold_form(shell, relaxed: QuadMesh, planar: QuadMesh, params, progress, tim
             raise FormError(
                 f"{stage_name} left faces {format_ids(short)} with nearly coincident vertices "
                 f"(an edge or diagonal under {MIN_EDGE_RATIO:.0%} of the face's longest edge: "
-                "a triangle, not a quad). Planar quads cannot follow this form on these "
-                f"supports: {release_hint}, support fewer sides, or try another --level"
+                f"a triangle, not a quad). Planar quads cannot follow this form on these supports: "
+                f"{remedy}"
             )
 
     refuse_degenerate(planar, "planarization")
@@ -307,7 +313,7 @@ def _hold_form(shell, relaxed: QuadMesh, planar: QuadMesh, params, progress, tim
     kept_planar = form_kept(relaxed, planar, params.tol_form_kept, below_ok)
     if not kept_planar.passed:
         stage_name = "planarization and fairing" if fairing.applied else "planarization"
-        raise FormError(kept_planar.message(stage_name, release_hint))
+        raise FormError(kept_planar.message(stage_name, remedy))
     call(
         progress,
         f"form kept: rise {kept_planar.rise_kept:.0%}, largest vertex move "

@@ -112,6 +112,33 @@ def test_nearly_coincident_vertices_make_a_face_degenerate():
     assert vertex_gap_ratios(dart)[0] < MIN_EDGE_RATIO
 
 
+def test_a_degenerate_planar_face_is_refused_with_what_the_user_can_change(tmp_path):
+    """Planarization leaving a near-triangle (c2-49152 on its own supports: 32 faces)
+    is refused naming the faces and a remedy the user has: for a built-in case
+    another level (its supports are not the user's to release), for a plan of
+    their own the released corners."""
+    from fabshell.errors import FormError
+    from fabshell.params import RunParameters
+    from fabshell.pipeline import _hold_form, run_formfind
+
+    def refusal(shell) -> str:
+        stage = run_formfind(shell)
+        relaxed, planar = stage.relaxed.mesh, stage.planar.mesh
+        x = planar.vertices.copy()
+        f = planar.faces[5]
+        x[f[3]] = x[f[0]] + 0.01 * (x[f[3]] - x[f[0]])  # vertex 3 onto vertex 0
+        with pytest.raises(FormError) as err:
+            _hold_form(shell, relaxed, planar.with_vertices(x), RunParameters(), None, {})
+        named = str(err.value).split(" with nearly coincident vertices")[0]
+        assert 5 in [int(i) for i in named.split("faces ")[1].split(", ")]
+        return str(err.value)
+
+    built_in = refusal(load_case("c2-48"))
+    assert "--level" in built_in and "--release-corners" not in built_in
+    own = refusal(load_mesh_file(_obj(tmp_path, "c", *plans.plan("circle")), ["boundary"]))
+    assert "--release-corners" in own
+
+
 def test_supports_at_one_point_or_on_one_line_are_warned_and_the_rest_not(tmp_path, capsys):
     path = _obj(tmp_path, "s", *plans.square())
     for rule in ("ids:14", "sides:xmin", "ids:0,7,14,21"):  # a point, a side, a diagonal row

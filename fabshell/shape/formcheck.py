@@ -248,9 +248,11 @@ class FormKept:
     def message(
         self,
         stage: str = "planarization",
-        release_hint: str = "release the corners (--release-corners)",
+        remedy: str = "release the corners (--release-corners), support fewer sides, or try "
+        "another --level",
     ) -> str:
-        """Why the shell fails (empty when it passes)."""
+        """Why the shell fails (empty when it passes); ``remedy``: what the user can
+        change, as the pipeline words it for the plan's origin."""
         why = []
         if self.rise_found_m <= 0:
             why.append("the form-found shell does not rise above its supports")
@@ -275,8 +277,8 @@ class FormKept:
             return ""
         return (
             f"{stage} has lost the form-found shell: " + "; ".join(why) + ". Planar quads on "
-            f"these supports cannot follow this form: {release_hint}, support fewer sides, "
-            "try another --level, or accept it (--tol-form-kept, --allow-below-ground)"
+            f"these supports cannot follow this form: {remedy}; or accept it (--tol-form-kept, "
+            "--allow-below-ground)"
         )
 
 
