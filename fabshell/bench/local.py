@@ -116,6 +116,8 @@ def local_one(name: str) -> dict:
                 rec.feasible and "whole shell" in rec.note for rec in r.records
             ),
             "refused_at_nodes": sum("no corner trim parts" in rec.note for rec in r.records),
+            "refused_bearing": sum("short once set back" in rec.note for rec in r.records),
+            "unpolished": out.polish.get("kept") is False,
             "established": r.established.startswith("k_min ="),
         }
     return {
@@ -209,8 +211,9 @@ def bench_local(cases=None, md: str | None = None, quiet: bool = False) -> int:
         "its set-back, trimmed solids, stepping back if it misses), one worker.",
         "",
         "| case | attempts | problem | k | search s | merges kept | of them in the whole-shell "
-        "stage | refused at nodes | k_min established | package |",
-        "|---|---:|---|---:|---:|---:|---:|---:|---|---|",
+        "stage | refused at nodes | refused for the bearing set back | k_min established | "
+        "package |",
+        "|---|---:|---|---:|---:|---:|---:|---:|---:|---|---|",
     ]
     for r in results:
         for label, name in (("whole", "whole shell"), ("local_merges", "`local_merges`")):
@@ -218,12 +221,14 @@ def bench_local(cases=None, md: str | None = None, quiet: bool = False) -> int:
             lines.append(
                 f"| {r['case']} | {r['budget']} | {name} | {x['k']} | {x['seconds']:.0f} | "
                 f"{x['kept']} | {x['whole_stage_kept'] if label != 'whole' else '-'} | "
-                f"{x['refused_at_nodes']} | {'yes' if x['established'] else 'no'} | "
+                f"{x['refused_at_nodes']} | {x.get('refused_bearing', '-')} | "
+                f"{'yes' if x['established'] else 'no'} | "
                 + (
                     "meets every tolerance"
                     if x["package_feasible"]
                     else "fails " + ", ".join(x["package_failing"])
                 )
+                + (" (with the bevels the search kept)" if x.get("unpolished") else "")
                 + (
                     f" (stepped back from k = {x['stepped_back_from']})"
                     if x["stepped_back_from"]

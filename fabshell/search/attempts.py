@@ -196,7 +196,9 @@ class Attempts:
                 a.k, ok, metrics, time.perf_counter() - t, len(pairs), note + why, res.worst
             )
         if ok:
-            return SearchState(lab, perm, res.vertices, bevels), metrics, (prob, res, a)
+            new = SearchState(lab, perm, res.vertices, bevels)
+            self.evaluator.carry(new)
+            return new, metrics, (prob, res, a)
         return None, metrics, (prob, res, a)
 
     def read_attempt(

@@ -64,10 +64,13 @@ class ShellEvaluator:
         # the vertices measured against the surface: all but the interior supports
         self._surface_vertices = np.flatnonzero(~((mesh.tags == 2) & ~mesh.boundary_vertex_mask))
         self._symmetric_param = None
-        # (state, (its element vertices, pair -> depth most trimmed)): the last asked
+        # (state key, (its elements, node pairs, cuts, assignment, pair -> row, row ->
+        # depth most trimmed)): the start state last asked about
         self._elements_of = (None, None)
         self._node_topology = None  # (pairs meeting at a vertex, contacts) of the mesh
-        self._bearings_of = (None, 0)  # (state, its contacts short of the bearing set back)
+        self._bearings_of = (None, 0)  # (state key, its contacts short of the bearing set back)
+        self._last_elements = (None, None)  # (x, what untrimmable measured of it)
+        self._last_short = (None, 0)  # (x, its contacts short of the bearing set back)
 
     def assignment(self, label, orbit_perm) -> Assignment:
         """Face-level assignment from set labels and correspondences of the orbits."""
@@ -284,19 +287,31 @@ class ShellEvaluator:
         from ..elements.trims import depths_most_trimmed
 
         tol = self.params.tol_overlap_um * 1e-6
-        old_key, old = self._elements_of
-        if old_key is not st:
+        if self._elements_of[0] != _key(st):
             a0 = self.assignment(st.orbit_label, st.orbit_perm)
             V0 = self.elements(st.x, a0, st.slot_bevels)
             pairs0, cuts0 = self._node_pairs(V0)
-            d0 = depths_most_trimmed(V0, pairs0, cuts0, a0.corner_slot(), a0.labels, a0.k)
-            old = (V0, dict(zip(map(tuple, pairs0.tolist()), d0, strict=True)))
-            self._elements_of = (st, old)
+            rows = {p: i for i, p in enumerate(map(tuple, pairs0.tolist()))}
+            # the start state's depths are computed for the pairs an attempt asks
+            # about and kept (all 6,010 of c2-3072 were 0.9 s, 60 of them 0.02 s)
+            self._elements_of = (_key(st), (V0, pairs0, cuts0, a0, rows, {}))
+        V0, pairs0, cuts0, a0, rows, known = self._elements_of[1]
         V = self.elements(x, a, slot_bevels) if V is None else V
         pairs, cuts = self._node_pairs(V)
-        near = np.flatnonzero(np.any(V != old[0], axis=(1, 2))[pairs].any(axis=1))
+        near = np.flatnonzero(np.any(V != V0, axis=(1, 2))[pairs].any(axis=1))
         d = depths_most_trimmed(V, pairs, cuts, a.corner_slot(), a.labels, a.k, near)
-        before = np.array([old[1].get(tuple(p), -np.inf) for p in pairs[near].tolist()])
+        keys = list(map(tuple, pairs[near].tolist()))
+        ask = sorted({rows[p] for p in keys if p in rows and rows[p] not in known})
+        if ask:
+            d0 = depths_most_trimmed(V0, pairs0, cuts0, a0.corner_slot(), a0.labels, a0.k, ask)
+            known.update(zip(ask, d0, strict=True))
+        before = np.array([known[rows[p]] if p in rows else -np.inf for p in keys])
+        # what the state this attempt becomes if kept starts from (see carry)
+        rows_x = {p: i for i, p in enumerate(map(tuple, pairs.tolist()))}
+        self._last_elements = (
+            x,
+            (V, pairs, cuts, a, rows_x, dict(zip(near.tolist(), d, strict=True))),
+        )
         return max(0, int(np.count_nonzero(d > tol)) - int(np.count_nonzero(before > tol)))
 
     def short_bearings(
@@ -340,10 +355,22 @@ class ShellEvaluator:
             )
             return int(np.count_nonzero(b < tol))
 
-        if self._bearings_of[0] is not st:
+        if self._bearings_of[0] != _key(st):
             a0 = self.assignment(st.orbit_label, st.orbit_perm)
-            self._bearings_of = (st, short(st.x, a0, st.slot_bevels, None))
-        return max(0, short(x, a, slot_bevels, V) - self._bearings_of[1])
+            self._bearings_of = (_key(st), short(st.x, a0, st.slot_bevels, None))
+        n = short(x, a, slot_bevels, V)
+        self._last_short = (x, n)
+        return max(0, n - self._bearings_of[1])
+
+    def carry(self, new: SearchState) -> None:
+        """The attempt just measured is kept as ``new``: what :meth:`untrimmable` and
+        :meth:`short_bearings` computed of its vertices is what they start from when
+        an attempt starts from ``new`` (the same vertices, sets and bevels), so the
+        next attempt does not build and measure them again."""
+        if self._last_elements[0] is new.x:
+            self._elements_of = (_key(new), self._last_elements[1])
+        if self._last_short[0] is new.x:
+            self._bearings_of = (_key(new), self._last_short[1])
 
     def _node_pairs(self, V: np.ndarray):
         """:func:`~fabshell.elements.trims.overlap_cuts` of elements ``V``."""
@@ -363,3 +390,15 @@ class ShellEvaluator:
         tolerance is a result.  The collapse guard ("area": each face keeps
         ``min_area_ratio`` of its area) has no reported tolerance and must hold."""
         return isinstance(metrics, Metrics) and metrics.feasible and worst.get("area", 0.0) <= 1.0
+
+
+def _key(st: SearchState) -> bytes:
+    """A digest of a state's sets, vertices and bevels: the start states an
+    evaluator has measured are known by their content, so that a worker process,
+    which receives each attempt's state pickled anew, measures each one once."""
+    import hashlib
+
+    h = hashlib.sha1()
+    for arr in (st.orbit_label, st.orbit_perm, st.x, st.slot_bevels):
+        h.update(np.ascontiguousarray(arr).tobytes())
+    return h.digest()
