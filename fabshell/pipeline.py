@@ -451,7 +451,9 @@ def _step_back(search, result, polish, final, planar, params, design, occ, progr
                 (st.x, st.slot_bevels, {**(tries[0][2] if tries else polish), **unpolished})
             )
         for x, bevels, polish_back in tries:
-            measured = _final_measure(planar, x, a, bevels, params, search, design, occ, progress)
+            measured = _final_measure(
+                planar, x, a, bevels, params, search, design, occ, progress, failed_occt=False
+            )
             if not _package_meets(measured, params):
                 continue
             if st is result.state:
@@ -475,11 +477,15 @@ def _step_back(search, result, polish, final, planar, params, design, occ, progr
     return result, polish, final
 
 
-def _final_measure(planar: QuadMesh, x, a, bevels, params, search, design, occ, progress=None):
+def _final_measure(
+    planar: QuadMesh, x, a, bevels, params, search, design, occ, progress=None, failed_occt=True
+):
     """The final figures: solids from NumPy with their side faces set back for the
     joints (:func:`~fabshell.elements.joints.set_back`), distances on the OCCT
     surface and curves: ``(optimized mesh, MoldSet, Metrics, Joints, slot
-    setbacks (k, 4) m)``."""
+    setbacks (k, 4) m)``.  ``failed_occt=False``: OCCT builds the solids only when
+    every other figure passes (a state stepped back to, kept only if it meets them
+    all: 3 ms an element, 2.5 minutes at 49,152 faces)."""
     from .cad.export import rejected_solids
     from .elements.joints import contact_joints, set_back
     from .elements.metrics import contacts, measure, vertex_pairs
@@ -538,7 +544,9 @@ def _final_measure(planar: QuadMesh, x, a, bevels, params, search, design, occ, 
     # the NumPy checks are meant to accept only solids OCCT builds; where they and
     # OCCT disagree the package is not feasible (and the pipeline steps back),
     # rather than the export stopping on it
-    rejected = rejected_solids(ms.elements.vertices, trims)
+    rejected = (
+        rejected_solids(ms.elements.vertices, trims) if failed_occt or metrics.feasible else []
+    )
     if rejected:
         call(progress, f"OCCT rejects {len(rejected)} element solids: {rejected[0][1]}")
         metrics = replace(metrics, occt_rejected=len(rejected))
