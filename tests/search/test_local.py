@@ -51,3 +51,44 @@ def test_local_merges_end_with_the_whole_shell_stage_and_do_not_depend_on_worker
     np.testing.assert_array_equal(one.state.orbit_label, two.state.orbit_label)
     np.testing.assert_array_equal(one.state.x, two.state.x)
     np.testing.assert_array_equal(one.state.slot_bevels, two.state.slot_bevels)
+
+
+def test_what_the_joint_tests_carry_from_a_kept_attempt_is_what_a_fresh_measure_gives():
+    """The node and bearing tests of an attempt compare it with the state it starts
+    from; a kept attempt's own figures are carried as that state's, and a state is
+    known by its content (a worker receives it pickled anew).  From a state a kept
+    merge made, the start state's depths most trimmed that candidates ask for, and
+    their counts, are those an evaluator measuring that state afresh gives."""
+    import pickle
+
+    from fabshell.optim import optimize
+
+    s = _search("c2-192", local_merges=True, workers=1)
+    st = s.initial_state()
+    for c in s.candidates(st, set(), 2):
+        new, _, _ = s.attempt(st, [c], "test", give_up=True)
+        if new is not None:
+            break
+    assert new is not None
+    carried = s.evaluator
+    assert carried._elements_of[1][5]  # depths of the kept attempt's changed pairs
+    fresh = pickle.loads(pickle.dumps(carried))
+    fresh._elements_of, fresh._bearings_of = (None, None), (None, 0)
+    as_sent = pickle.loads(pickle.dumps(new))
+    for c in s.candidates(new, set(), 2)[:8]:
+        lab, perm = s.merged_state(new, [c])
+        a = s.evaluator.assignment(lab, perm)
+        res = optimize(p := s.problem(a, new, lab, {int(lab[c.orbit_a])}), p.initial_z())
+        counts = [
+            (
+                ev.untrimmable(res.vertices, a, res.bevels, state),
+                ev.short_bearings(res.vertices, a, res.bevels, state),
+            )
+            for ev, state in ((carried, as_sent), (fresh, new))
+        ]
+        assert counts[0] == counts[1]
+    depths_carried, depths_fresh = carried._elements_of[1][5], fresh._elements_of[1][5]
+    common = sorted(set(depths_carried) & set(depths_fresh))
+    assert len(common) > 20  # the pairs the candidates asked about, measured both ways
+    assert [depths_carried[r] for r in common] == [depths_fresh[r] for r in common]
+    assert carried._bearings_of == fresh._bearings_of
