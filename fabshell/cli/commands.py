@@ -411,6 +411,10 @@ def cmd_bench(args) -> int:
         from ..bench.local import bench_local
 
         return bench_local(args.cases, args.md, quiet=args.quiet)
+    if args.what == "big":
+        from ..bench.big import SEARCH_SECONDS, bench_big
+
+        return bench_big(args.md, quiet=args.quiet, max_seconds=args.max_seconds or SEARCH_SECONDS)
     if args.what == "files":
         from ..bench.files import bench_files
 

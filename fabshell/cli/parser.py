@@ -243,13 +243,15 @@ def build_parser() -> argparse.ArgumentParser:
             "files",
             "local",
             "dask",
+            "big",
         ],
         help="which benchmark (plans: the user-plan corpus through the CLI and inspect; "
         "joints: the default packages' joints, run and inspected; polish: nlopt after the search; "
         "fea: the analysis model written and solved by CalculiX; files: the .3dm, drawings, site "
         "files, GLB and HTML report, with the page's load in headless Chromium; local: merges "
         "optimized over the region they touch against the whole shell; dask: attempts per second "
-        "through the local pool and a local Dask cluster, and the data sent)",
+        "through the local pool and a local Dask cluster, and the data sent; big: a 49,152-face "
+        "plan run and inspected, wall time and peak memory)",
     )
     p.add_argument(
         "--resume", action="store_true", help="run: keep rows of bench/out/run.json, add missing"
@@ -258,7 +260,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--variants", nargs="*", help="run: default cong3 cong10 paper paths (default: all)"
     )
-    p.add_argument("--max-seconds", type=float, help="run: time budget of each search")
+    p.add_argument("--max-seconds", type=float, help="run, big: time budget of each search")
     p.add_argument(
         "--cases", nargs="*", help="cases to run (default: all, plus c2 at levels 4 and 5)"
     )
