@@ -108,12 +108,17 @@ def mold_dimensions(M: np.ndarray) -> MoldDimensions:
     )
 
 
-def _rigid_error(A: np.ndarray, B: np.ndarray) -> float:
-    """Largest vertex distance after the best rotation and translation of ``A`` onto ``B``."""
-    ca, cb = A.mean(0), B.mean(0)
-    U, _, Vt = np.linalg.svd((A - ca).T @ (B - cb))
-    R = Vt.T @ np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))]) @ U.T
-    return float(np.linalg.norm((A - ca) @ R.T + cb - B, axis=1).max())
+def _rigid_errors(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``(n,)``: for each pair of ``A, B (n, 8, 3)``, the largest vertex distance after
+    the best rotation and translation of A onto B (Kabsch)."""
+    a = A - A.mean(axis=1, keepdims=True)
+    b = B - B.mean(axis=1, keepdims=True)
+    U, _, Vt = np.linalg.svd(np.einsum("nvi,nvj->nij", a, b))
+    V = np.swapaxes(Vt, 1, 2)
+    d = np.sign(np.linalg.det(V @ np.swapaxes(U, 1, 2)))
+    V[:, :, 2] *= d[:, None]  # a rotation, not a reflection
+    R = V @ np.swapaxes(U, 1, 2)
+    return np.linalg.norm(np.einsum("nij,nvj->nvi", R, a) - b, axis=2).max(axis=1)
 
 
 # the vertex orders of a mold read mirrored: bottom and top reversed, each start
@@ -122,28 +127,61 @@ _MIRROR_ORDERS = [
 ]
 
 
+# how many molds nearest in shape each mold's mirror image is compared with: a
+# shell of many nearly equal molds (a 49,152-face vault) had every pair's edge
+# lengths within the tolerance, and listing the pairs took 24 GB
+MIRROR_CANDIDATES = 16
+
+
+def _pair_distances(M: np.ndarray) -> np.ndarray:
+    """``(k, 28)``: the distances between every two of each mold's eight vertices."""
+    i, j = np.triu_indices(8, 1)
+    return np.linalg.norm(M[:, i] - M[:, j], axis=2)
+
+
 def mirror_pairs(M: np.ndarray, tol_m: float) -> list[tuple[int, int, float]]:
-    """Pairs ``(i, j, error m)`` of molds where j is the mirror image of i within
-    ``tol_m`` (the largest vertex distance of i reflected onto j, over the four
-    starting vertices of the reversed order) and not congruent to i by a rotation
-    (then it would be one mold).  Candidates are the molds whose sorted edge
-    lengths agree to ``tol_m``; ``M (k, 8, 3)``."""
+    """Pairs ``(i, j, error m)``, ``i < j``, of molds where j is the mirror image of i
+    within ``tol_m`` (the largest vertex distance of i reflected onto j, over the
+    four starting vertices of the reversed order) and not congruent to i by a
+    rotation (then it would be one mold); ``M (k, 8, 3)``.
+
+    Candidates: a reflection keeps the distances between the vertices, so j can
+    be i's mirror image in order ``o`` only if its 28 vertex distances are within
+    ``2 tol_m`` of those of i read in order ``o``; of those, the
+    :data:`MIRROR_CANDIDATES` nearest (a k-d tree, so memory and time grow as
+    k, not k^2)."""
     M = np.asarray(M, float).reshape(-1, 8, 3)
-    dims = mold_dimensions(M)
-    sig = np.sort(np.hstack([dims.bottom_edges_m, dims.top_edges_m]), axis=1)
+    k = len(M)
+    if k < 2:
+        return []
     from scipy.spatial import cKDTree
 
-    out = []
-    reflect = np.array([1.0, -1.0, 1.0])
-    for i, j in sorted(cKDTree(sig).query_pairs(2 * tol_m, p=np.inf)):
-        mirrored = M[i] * reflect
-        err = min(_rigid_error(mirrored[o], M[j]) for o in _MIRROR_ORDERS)
-        if err > tol_m:
-            continue
-        same = min(
-            _rigid_error(M[i][np.r_[np.roll(np.arange(4), s), 4 + np.roll(np.arange(4), s)]], M[j])
-            for s in range(4)
+    tree = cKDTree(_pair_distances(M))
+    near = min(MIRROR_CANDIDATES + 1, k)  # (+1: a mold can find itself)
+    candidates = set()
+    for o in _MIRROR_ORDERS:
+        dist, idx = tree.query(
+            _pair_distances(M[:, o]), k=near, distance_upper_bound=2 * tol_m, p=np.inf
         )
-        if same > tol_m:
-            out.append((int(i), int(j), err))
+        rows, cols = np.nonzero(np.isfinite(dist.reshape(k, -1)))
+        js = idx.reshape(k, -1)[rows, cols]
+        candidates.update(
+            (min(a, b), max(a, b))
+            for a, b in zip(rows.tolist(), js.tolist(), strict=True)
+            if a != b
+        )
+    if not candidates:
+        return []
+    ij = np.array(sorted(candidates))
+    rotations = [np.r_[np.roll(np.arange(4), s), 4 + np.roll(np.arange(4), s)] for s in range(4)]
+    out = []
+    for chunk in np.array_split(ij, -(-len(ij) // 50_000)):  # (50,000 pairs: ~100 MB)
+        A, B = M[chunk[:, 0]], M[chunk[:, 1]]
+        mirrored = A * np.array([1.0, -1.0, 1.0])
+        err = np.min([_rigid_errors(mirrored[:, o], B) for o in _MIRROR_ORDERS], axis=0)
+        same = np.min([_rigid_errors(A[:, o], B) for o in rotations], axis=0)
+        keep = (err <= tol_m) & (same > tol_m)
+        out += [
+            (int(a), int(b), float(e)) for (a, b), e in zip(chunk[keep], err[keep], strict=True)
+        ]
     return out
