@@ -198,6 +198,16 @@ def contact_joints(
     return Joints(g0, g1, frac_a, frac_b, area, depth, corner)
 
 
+def _contact_slots(a, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(c,)`` each: the mold edge slot (``label * 4 + slot``) of each contact's side
+    a and side b, for the assignment ``a``."""
+    slot = a.side_slot()
+    return (
+        a.labels[pairs[:, 0]] * 4 + slot[pairs[:, 0], pairs[:, 1]],
+        a.labels[pairs[:, 2]] * 4 + slot[pairs[:, 2], pairs[:, 3]],
+    )
+
+
 def joints_open(J: Joints, pairs: np.ndarray, assignment, built_m: float = 0.0) -> np.ndarray:
     """``(c,)``: how wide each contact's joint opens beyond the nominal joint once its
     negative gaps are set back, m (NaN: no bearing).
@@ -209,9 +219,7 @@ def joints_open(J: Joints, pairs: np.ndarray, assignment, built_m: float = 0.0) 
     widest gap beyond the nominal joint itself.
     """
     a = assignment
-    slot = a.side_slot()
-    sa = a.labels[pairs[:, 0]] * 4 + slot[pairs[:, 0], pairs[:, 1]]
-    sb = a.labels[pairs[:, 2]] * 4 + slot[pairs[:, 2], pairs[:, 3]]
+    sa, sb = _contact_slots(a, pairs)
     deficit = np.where(np.isnan(J.gap_min_m), 0.0, np.maximum(0.0, -J.gap_min_m))
     mend = np.zeros(4 * a.k)
     np.maximum.at(mend, sa, 0.5 * deficit)
@@ -256,9 +264,7 @@ def set_back(
     a = assignment
     pairs = contacts(mesh)
     corner_pairs = vertex_pairs(mesh)
-    slot = a.side_slot()
-    sa = a.labels[pairs[:, 0]] * 4 + slot[pairs[:, 0], pairs[:, 1]]
-    sb = a.labels[pairs[:, 2]] * 4 + slot[pairs[:, 2], pairs[:, 3]]
+    sa, sb = _contact_slots(a, pairs)
     setbacks = np.full(4 * a.k, 0.5 * float(joint_m))
     corners = _corner_links(x[mesh.faces], a)
     for round_ in range(max_rounds):
@@ -322,9 +328,7 @@ def bearing_set_back(
 
     a = assignment
     pairs = contacts(mesh)
-    slot = a.side_slot()
-    sa = a.labels[pairs[:, 0]] * 4 + slot[pairs[:, 0], pairs[:, 1]]
-    sb = a.labels[pairs[:, 2]] * 4 + slot[pairs[:, 2], pairs[:, 3]]
+    sa, sb = _contact_slots(a, pairs)
     # the nominal joint opens every gap by about joint_m (both side faces set back
     # by half of it), so the first round's deficits are those beyond it
     gap = J.gap_min_m + float(joint_m)

@@ -125,6 +125,8 @@ def _rigid_errors(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 _MIRROR_ORDERS = [
     np.r_[np.roll(np.arange(4)[::-1], s), 4 + np.roll(np.arange(4)[::-1], s)] for s in range(4)
 ]
+# ... and read rotated: each start, the same direction
+_ROTATED_ORDERS = [np.r_[np.roll(np.arange(4), s), 4 + np.roll(np.arange(4), s)] for s in range(4)]
 
 
 # how many molds nearest in shape each mold's mirror image is compared with: a
@@ -173,13 +175,12 @@ def mirror_pairs(M: np.ndarray, tol_m: float) -> list[tuple[int, int, float]]:
     if not candidates:
         return []
     ij = np.array(sorted(candidates))
-    rotations = [np.r_[np.roll(np.arange(4), s), 4 + np.roll(np.arange(4), s)] for s in range(4)]
     out = []
     for chunk in np.array_split(ij, -(-len(ij) // 50_000)):  # (50,000 pairs: ~100 MB)
         A, B = M[chunk[:, 0]], M[chunk[:, 1]]
         mirrored = A * np.array([1.0, -1.0, 1.0])
         err = np.min([_rigid_errors(mirrored[:, o], B) for o in _MIRROR_ORDERS], axis=0)
-        same = np.min([_rigid_errors(A[:, o], B) for o in rotations], axis=0)
+        same = np.min([_rigid_errors(A[:, o], B) for o in _ROTATED_ORDERS], axis=0)
         keep = (err <= tol_m) & (same > tol_m)
         out += [
             (int(a), int(b), float(e)) for (a, b), e in zip(chunk[keep], err[keep], strict=True)

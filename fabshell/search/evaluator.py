@@ -69,7 +69,9 @@ class ShellEvaluator:
         self._elements_of = (None, None)
         self._node_topology = None  # (pairs meeting at a vertex, contacts) of the mesh
         self._bearings_of = (None, 0)  # (state key, its contacts short of the bearing set back)
-        self._last_elements = (None, None)  # (x, what untrimmable measured of it)
+        # (x, (elements, node pairs, cuts, assignment, row -> depth)): what
+        # untrimmable measured of the last attempt it was asked about
+        self._last_elements = (None, None)
         self._last_short = (None, 0)  # (x, its contacts short of the bearing set back)
 
     def assignment(self, label, orbit_perm) -> Assignment:
@@ -287,14 +289,13 @@ class ShellEvaluator:
         from ..elements.trims import depths_most_trimmed
 
         tol = self.params.tol_overlap_um * 1e-6
-        if self._elements_of[0] != _key(st):
+        key = _key(st)
+        if self._elements_of[0] != key:
             a0 = self.assignment(st.orbit_label, st.orbit_perm)
             V0 = self.elements(st.x, a0, st.slot_bevels)
-            pairs0, cuts0 = self._node_pairs(V0)
-            rows = {p: i for i, p in enumerate(map(tuple, pairs0.tolist()))}
             # the start state's depths are computed for the pairs an attempt asks
             # about and kept (all 6,010 of c2-3072 were 0.9 s, 60 of them 0.02 s)
-            self._elements_of = (_key(st), (V0, pairs0, cuts0, a0, rows, {}))
+            self._elements_of = (key, _start_figures(V0, *self._node_pairs(V0), a0, {}))
         V0, pairs0, cuts0, a0, rows, known = self._elements_of[1]
         V = self.elements(x, a, slot_bevels) if V is None else V
         pairs, cuts = self._node_pairs(V)
@@ -307,11 +308,7 @@ class ShellEvaluator:
             known.update(zip(ask, d0, strict=True))
         before = np.array([known[rows[p]] if p in rows else -np.inf for p in keys])
         # what the state this attempt becomes if kept starts from (see carry)
-        rows_x = {p: i for i, p in enumerate(map(tuple, pairs.tolist()))}
-        self._last_elements = (
-            x,
-            (V, pairs, cuts, a, rows_x, dict(zip(near.tolist(), d, strict=True))),
-        )
+        self._last_elements = (x, (V, pairs, cuts, a, dict(zip(near.tolist(), d, strict=True))))
         return max(0, int(np.count_nonzero(d > tol)) - int(np.count_nonzero(before > tol)))
 
     def short_bearings(
@@ -355,9 +352,10 @@ class ShellEvaluator:
             )
             return int(np.count_nonzero(b < tol))
 
-        if self._bearings_of[0] != _key(st):
+        key = _key(st)
+        if self._bearings_of[0] != key:
             a0 = self.assignment(st.orbit_label, st.orbit_perm)
-            self._bearings_of = (_key(st), short(st.x, a0, st.slot_bevels, None))
+            self._bearings_of = (key, short(st.x, a0, st.slot_bevels, None))
         n = short(x, a, slot_bevels, V)
         self._last_short = (x, n)
         return max(0, n - self._bearings_of[1])
@@ -367,10 +365,11 @@ class ShellEvaluator:
         :meth:`short_bearings` computed of its vertices is what they start from when
         an attempt starts from ``new`` (the same vertices, sets and bevels), so the
         next attempt does not build and measure them again."""
+        key = _key(new)
         if self._last_elements[0] is new.x:
-            self._elements_of = (_key(new), self._last_elements[1])
+            self._elements_of = (key, _start_figures(*self._last_elements[1]))
         if self._last_short[0] is new.x:
-            self._bearings_of = (_key(new), self._last_short[1])
+            self._bearings_of = (key, self._last_short[1])
 
     def _node_pairs(self, V: np.ndarray):
         """:func:`~fabshell.elements.trims.overlap_cuts` of elements ``V``."""
@@ -402,3 +401,11 @@ def _key(st: SearchState) -> bytes:
     for arr in (st.orbit_label, st.orbit_perm, st.x, st.slot_bevels):
         h.update(np.ascontiguousarray(arr).tobytes())
     return h.digest()
+
+
+def _start_figures(V, pairs, cuts, a, known: dict) -> tuple:
+    """What :meth:`ShellEvaluator.untrimmable` keeps of a start state: its elements,
+    node pairs, cuts and assignment, each pair's row by its two elements, and the
+    depths most trimmed ``known`` so far (row -> m)."""
+    rows = {p: i for i, p in enumerate(map(tuple, pairs.tolist()))}
+    return V, pairs, cuts, a, rows, known
