@@ -8,7 +8,6 @@ map onto the same fields.
 
 from __future__ import annotations
 
-import os
 from dataclasses import asdict, dataclass, fields
 from enum import Enum
 from typing import NamedTuple
@@ -247,7 +246,8 @@ PARAMETERS: dict[str, Parameter] = {
         0,
         64,
         "",
-        "processes trying merges side by side in the k search (0: one per core, at most 8)",
+        "processes trying merges side by side in the k search, and writing and inspecting "
+        "a package's files (0: one per core, at most 8)",
         "--workers",
     ),
     "search_paths": Parameter(
@@ -424,11 +424,9 @@ class RunParameters:
     @property
     def search_workers(self) -> int:
         """The number of processes the k search uses (``workers``, 0 = one per core, <= 8)."""
-        if self.workers:
-            return int(self.workers)
-        affinity = getattr(os, "sched_getaffinity", None)
-        cores = len(affinity(0)) if affinity else (os.cpu_count() or 1)
-        return max(1, min(8, cores))
+        from .core.forked import processes
+
+        return processes(self.workers)
 
     @property
     def tolerances(self) -> Tolerances:

@@ -22,25 +22,64 @@ from .common import machine, publish
 
 # (cells along x, cells along y): 128 x 384 = 49,152 faces
 SIZES = {"vault-49152": (128, 384)}
-CELL_M = 0.1
+# cells of 0.5 m, five times the default thickness (0.1 m): at 0.1 m (elements as
+# thick as they are wide) the vault's elements at its corners interpenetrate, and
+# even one set per orbit fails (docs/benchmarks.md)
+CELL_M = 0.5
 SEARCH_SECONDS = 600.0
-# one worker: the benchmark leaves the machine's other core to whatever else runs
-# (on 2 cores a second worker would take it)
-WORKERS = 1
+# both cores, for the search's attempts and the package's files (the target is for
+# a 2-core machine)
+WORKERS = 2
+SAMPLE_S = 2.0  # how often the memory of the child's whole tree is read
 
 
-def _timed(cmd: list[str]) -> tuple[int, float, float, str]:
-    """``cmd`` in a child process: ``(exit code, wall s, its peak resident MB, stderr
-    tail)``.  The peak is that of the largest process of the child's tree
-    (``wait4``: the child and the descendants it waited for), not their sum."""
+def _tree_pss_mb(root: int) -> float:
+    """The proportional set size (MB) of process ``root`` and its descendants, from
+    ``/proc`` (a forked worker's pages shared with its parent count once)."""
+    children: dict[int, list[int]] = {}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as fh:
+                    ppid = int(fh.read().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            children.setdefault(ppid, []).append(int(d))
+    total_kb, todo = 0, [root]
+    while todo:
+        pid = todo.pop()
+        todo += children.get(pid, [])
+        try:
+            with open(f"/proc/{pid}/smaps_rollup") as fh:
+                for line in fh:
+                    if line.startswith("Pss:"):
+                        total_kb += int(line.split()[1])
+                        break
+        except OSError:
+            continue
+    return total_kb / 1024.0
+
+
+def _timed(cmd: list[str]) -> tuple[int, float, float, float, str]:
+    """``cmd`` in a child process: ``(exit code, wall s, peak resident MB of its
+    largest process, peak MB of its whole tree, stderr tail)``.  The first peak is
+    ``wait4``'s (the child and the descendants it waited for); the second the
+    largest sum of the tree's proportional set sizes, read every
+    :data:`SAMPLE_S` seconds (so a shorter peak can be missed)."""
     t = time.perf_counter()
     with tempfile.TemporaryFile() as err:
         p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err)
-        _, status, usage = os.wait4(p.pid, 0)
+        tree_mb = 0.0
+        while True:
+            pid, status, usage = os.wait4(p.pid, os.WNOHANG)
+            if pid:
+                break
+            tree_mb = max(tree_mb, _tree_pss_mb(p.pid))
+            time.sleep(SAMPLE_S)
         p.returncode = os.waitstatus_to_exitcode(status)
         err.seek(0)
         tail = err.read().decode(errors="replace")[-600:]
-    return p.returncode, time.perf_counter() - t, usage.ru_maxrss / 1024.0, tail
+    return p.returncode, time.perf_counter() - t, usage.ru_maxrss / 1024.0, tree_mb, tail
 
 
 def big_one(name: str, nx: int, ny: int, out_dir: str, max_seconds: float) -> dict:
@@ -58,13 +97,14 @@ def big_one(name: str, nx: int, ny: int, out_dir: str, max_seconds: float) -> di
     run = fab + ["run", "--mesh", str(obj), "--supports", "sides:ymin,ymax", "--local-merges"]
     run += ["--max-seconds", f"{max_seconds:g}", "--workers", str(WORKERS)]
     run += ["--out", str(package), "--force", "--quiet"]
-    code, run_s, run_mb, run_err = _timed(run)
+    code, run_s, run_mb, run_tree_mb, run_err = _timed(run)
     row = {
         "case": name,
         "N": int(len(F)),
         "run_exit": code,
         "run_s": run_s,
         "run_peak_mb": run_mb,
+        "run_tree_peak_mb": run_tree_mb,
         "run_stderr": run_err.strip(),
     }
     manifest = package / "manifest.json"
@@ -77,10 +117,21 @@ def big_one(name: str, nx: int, ny: int, out_dir: str, max_seconds: float) -> di
         timings_s=m.get("timings_s", {}),
         failing=m.get("failing", []),
     )
-    code, insp_s, insp_mb, insp_err = _timed(fab + ["inspect", str(package), "--quiet"])
-    row.update(inspect_exit=code, inspect_s=insp_s, inspect_peak_mb=insp_mb)
+    code, insp_s, insp_mb, insp_tree_mb, insp_err = _timed(
+        fab + ["inspect", str(package), "--quiet"]
+    )
+    row.update(
+        inspect_exit=code,
+        inspect_s=insp_s,
+        inspect_peak_mb=insp_mb,
+        inspect_tree_peak_mb=insp_tree_mb,
+    )
     row["inspect_stderr"] = insp_err.strip()
     return row
+
+
+def _mb(row: dict, step: str) -> str:
+    return f"{row[step + '_peak_mb']:.0f}, {row[step + '_tree_peak_mb']:.0f}"
 
 
 def bench_big(
@@ -100,12 +151,15 @@ def bench_big(
         f"Measured by `fabshell bench big` on {time.strftime('%Y-%m-%d')}; machine: "
         f"{machine()}. The plan written as OBJ, then `fabshell run --mesh PLAN --supports "
         f"sides:ymin,ymax --local-merges --max-seconds {max_seconds:g} --workers {WORKERS}` and "
-        "`fabshell inspect` of its package, each a child process: wall time and the peak "
-        "resident memory of its largest process.",
+        "`fabshell inspect` of its package, each a child process: wall time, the peak "
+        "resident memory of its largest process and the peak of its processes together "
+        f"(proportional set sizes, read every {SAMPLE_S:g} s). The plan: "
+        + ", ".join(f"{nx} x {ny}" for nx, ny in (sizes or SIZES).values())
+        + f" square cells of {CELL_M:g} m, its short sides supported.",
         "",
         "| plan | N | k | package | run s | of it: form finding, planarization, search, "
-        "polish and measure, the rest (symmetry, surface, files) s | run peak MB | inspect | "
-        "inspect s | inspect peak MB | total s |",
+        "polish and measure, the rest (symmetry, surface, files) s | run peak MB: largest, all | "
+        "inspect | inspect s | inspect peak MB: largest, all | total s |",
         "|---|---:|---:|---|---:|---|---:|---|---:|---:|---:|",
     ]
     for r in rows:
@@ -116,7 +170,7 @@ def bench_big(
         if "k" not in r:
             lines.append(
                 f"| {r['case']} | {r['N']} | - | refused (exit {r['run_exit']}): "
-                f"{r['run_stderr'][-200:]} | {r['run_s']:.0f} | - | {r['run_peak_mb']:.0f} | - "
+                f"{r['run_stderr'][-200:]} | {r['run_s']:.0f} | - | {_mb(r, 'run')} | - "
                 "| - | - | - |"
             )
             continue
@@ -124,7 +178,7 @@ def bench_big(
         inspected = "passes" if r.get("inspect_exit") == 0 else f"FAILS (exit {r['inspect_exit']})"
         lines.append(
             f"| {r['case']} | {r['N']} | {r['k']} | {verdict} | {r['run_s']:.0f} | {stages} | "
-            f"{r['run_peak_mb']:.0f} | {inspected} | {r['inspect_s']:.0f} | "
-            f"{r['inspect_peak_mb']:.0f} | {r['run_s'] + r['inspect_s']:.0f} |"
+            f"{_mb(r, 'run')} | {inspected} | {r['inspect_s']:.0f} | "
+            f"{_mb(r, 'inspect')} | {r['run_s'] + r['inspect_s']:.0f} |"
         )
     return publish(lines, md, "docs/benchmarks.md", "big")

@@ -266,8 +266,21 @@ def build_solids(manifest: dict, progress=None) -> tuple[list, list]:
     return out, molds
 
 
+def _write_mold_files(shared, lo: int, hi: int) -> None:
+    """``Mxx.step`` and ``Mxx.igs`` of molds ``lo..hi-1``; ``shared`` is ``(folder,
+    clusters, mold solids in metres, colours)``."""
+    folder, clusters, molds, colours = shared
+    for ci in range(lo, hi):
+        c, mm = clusters[ci], scale_mm(molds[ci])
+        write_step_solids(folder / f"{c['id']}.step", [(c["id"], mm)], colours=[colours[ci]])
+        write_iges(folder / f"{c['id']}.igs", [mm])
+
+
 def write_brep(folder: Path, manifest: dict, progress=None) -> dict:
-    """Write the B-rep files into ``folder``; returns ``{file: bytes}``."""
+    """Write the B-rep files into ``folder``; returns ``{file: bytes}``.  The molds'
+    files are written by the manifest's ``workers`` processes
+    (:func:`fabshell.core.forked.map_ranges`)."""
+    from ..core.forked import map_ranges, processes
     from ..core.progress import call
 
     folder = Path(folder)
@@ -284,12 +297,15 @@ def write_brep(folder: Path, manifest: dict, progress=None) -> dict:
     call(progress, "writing assembly.igs")
     write_iges(folder / "assembly.igs", solids_mm)
     (folder / "molds").mkdir(exist_ok=True)
-    for ci, (c, m) in enumerate(zip(manifest["clusters"], molds, strict=True)):
-        mm = scale_mm(m)
-        write_step_solids(
-            folder / "molds" / f"{c['id']}.step", [(c["id"], mm)], colours=[colours[ci]]
-        )
-        write_iges(folder / "molds" / f"{c['id']}.igs", [mm])
+    n = len(molds)
+    call(progress, f"writing molds/: {n} molds")
+    map_ranges(
+        _write_mold_files,
+        (folder / "molds", manifest["clusters"], molds, colours),
+        n,
+        processes(manifest["parameters"].get("workers", 1)),
+        lambda done: call(progress, f"writing molds/: {done} of {n} molds"),
+    )
     call(progress, "writing surface.step")
     surf = scale_mm(design_surface_shape(manifest))
     from OCP.STEPControl import STEPControl_AsIs, STEPControl_Writer

@@ -103,34 +103,55 @@ class StepFile:
         self.path = Path(path)
         self._shapes = _step_shapes(self.path)
 
-    def solids(self, faces: bool = True) -> list[SolidRead]:
-        """Every solid (``faces=False``: without their faces)."""
-        from OCP.BRepCheck import BRepCheck_Analyzer
+    def solids(self, faces: bool = True, workers: int = 1) -> list[SolidRead]:
+        """Every solid (``faces=False``: without their faces), checked and measured by
+        ``workers`` processes."""
+        from ..core.forked import map_ranges
 
-        return [
-            SolidRead(
-                name,
-                bool(BRepCheck_Analyzer(shape).IsValid()),
-                float(solid_volume(shape)),
-                _vertices(shape),
-                _faces(shape) if faces else None,
-            )
-            for name, shape in self._shapes
-        ]
+        ranges = map_ranges(_solids_read, (self._shapes, faces), len(self._shapes), workers)
+        return [sr for part in ranges for sr in part]
 
-    def overlap_volumes_mm3(self, pairs: list[tuple[str, str]]) -> np.ndarray:
+    def overlap_volumes_mm3(self, pairs: list[tuple[str, str]], workers: int = 1) -> np.ndarray:
         """``(len(pairs),)``: the volume (mm^3) common to each pair of named solids (OCCT's
-        boolean common, ``BRepAlgoAPI_Common``): 0 for solids that do not interpenetrate."""
-        from OCP.BRepAlgoAPI import BRepAlgoAPI_Common
+        boolean common, ``BRepAlgoAPI_Common``): 0 for solids that do not interpenetrate.
+        ``workers`` processes share the pairs."""
+        from ..core.forked import map_ranges
 
-        shapes = dict(self._shapes)
-        out = np.zeros(len(pairs))
-        for i, (a, b) in enumerate(pairs):
-            op = BRepAlgoAPI_Common(shapes[a], shapes[b])
-            if not op.IsDone():
-                raise InspectionError(f"{self.path.name}: OCCT cannot intersect {a} and {b}")
-            out[i] = solid_volume(op.Shape())
-        return out
+        shared = (self.path.name, dict(self._shapes), pairs)
+        parts = map_ranges(_common_volumes, shared, len(pairs), workers)
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+
+def _solids_read(shared, lo: int, hi: int) -> list[SolidRead]:
+    """:class:`SolidRead` of shapes ``lo..hi-1`` of ``shared = (shapes, faces)``."""
+    from OCP.BRepCheck import BRepCheck_Analyzer
+
+    shapes, faces = shared
+    return [
+        SolidRead(
+            name,
+            bool(BRepCheck_Analyzer(shape).IsValid()),
+            float(solid_volume(shape)),
+            _vertices(shape),
+            _faces(shape) if faces else None,
+        )
+        for name, shape in shapes[lo:hi]
+    ]
+
+
+def _common_volumes(shared, lo: int, hi: int) -> np.ndarray:
+    """The volumes (mm^3) common to pairs ``lo..hi-1`` of ``shared = (file name,
+    {name: shape}, pairs)``."""
+    from OCP.BRepAlgoAPI import BRepAlgoAPI_Common
+
+    file_name, shapes, pairs = shared
+    out = np.zeros(hi - lo)
+    for i, (a, b) in enumerate(pairs[lo:hi]):
+        op = BRepAlgoAPI_Common(shapes[a], shapes[b])
+        if not op.IsDone():
+            raise InspectionError(f"{file_name}: OCCT cannot intersect {a} and {b}")
+        out[i] = solid_volume(op.Shape())
+    return out
 
 
 def read_step_solids(path: str | Path, faces: bool = True) -> list[SolidRead]:

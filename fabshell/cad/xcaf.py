@@ -49,7 +49,8 @@ def _referred(label):
 def write_named_step(path: Path, named_shapes_mm, colours=None, groups=None) -> None:
     """STEP AP214, millimetres: ``named_shapes_mm`` ``[(name, TopoDS_Shape)]`` with
     ``colours`` ``[(r, g, b)]`` (0-1, sRGB) under the root, or ``groups``
-    ``[(group name, [(name, shape)], (r, g, b))]``.  Raises :class:`ExportError`."""
+    ``[(group name, [(name, shape)], (r, g, b))]``.  The shapes' faces are planes
+    (their edges' parameter curves are not written).  Raises :class:`ExportError`."""
     from OCP.BRep import BRep_Builder
     from OCP.IFSelect import IFSelect_RetDone
     from OCP.Interface import Interface_Static
@@ -101,13 +102,20 @@ def write_named_step(path: Path, named_shapes_mm, colours=None, groups=None) -> 
     STEPCAFControl_Controller.Init_s()
     Interface_Static.SetCVal_s("write.step.unit", "MM")
     Interface_Static.SetCVal_s("write.step.schema", "AP214IS")
-    w = STEPCAFControl_Writer()
-    w.SetColorMode(True)
-    w.SetNameMode(True)
-    if not w.Transfer(doc, STEPControl_StepModelType.STEPControl_AsIs):
-        raise ExportError(f"cannot write {path}: OCCT's STEP writer refused the assembly")
-    if w.Write(str(path)) != IFSelect_RetDone:
-        raise ExportError(f"cannot write {path}")
+    # no 2D parameter curves (PCURVE) of the edges on their faces: every face is a
+    # plane, on which a reader finds them at once; they were half the file and of the
+    # memory OCCT's STEP model takes (190 kB a solid with them, 100 kB without)
+    Interface_Static.SetIVal_s("write.surfacecurve.mode", 0)
+    try:
+        w = STEPCAFControl_Writer()
+        w.SetColorMode(True)
+        w.SetNameMode(True)
+        if not w.Transfer(doc, STEPControl_StepModelType.STEPControl_AsIs):
+            raise ExportError(f"cannot write {path}: OCCT's STEP writer refused the assembly")
+        if w.Write(str(path)) != IFSelect_RetDone:
+            raise ExportError(f"cannot write {path}")
+    finally:
+        Interface_Static.SetIVal_s("write.surfacecurve.mode", 1)
 
 
 def read_named_solids(path: Path) -> list[tuple[str, tuple, object]]:

@@ -164,10 +164,27 @@ def _draw_mold(msp, c: dict, M: np.ndarray, d: MoldDimensions, i: int, mirror) -
     )
 
 
-def write_drawings(folder: str | Path, manifest: dict, progress=None) -> dict:
-    """``drawings/`` of a package into ``folder``; returns ``{file: bytes}``."""
+LAYERS = {"BOTTOM": 7, "TOP": 5, "SIDES": 3, "DIMENSIONS": 1, "TEXT": 7, "TRIMS": 6}
+
+
+def _write_molds(shared, lo: int, hi: int) -> None:
+    """``Mxx.dxf`` of molds ``lo..hi-1``; ``shared`` is ``(folder, clusters, mold
+    vertices, their dimensions, mirror images)``."""
     import ezdxf
 
+    out, clusters, M, d, mirrors = shared
+    for i in range(lo, hi):
+        c = clusters[i]
+        doc = new_dxf(ezdxf.units.MM, LAYERS)
+        _draw_mold(doc.modelspace(), c, M[i], d, i, mirrors.get(c["id"]))
+        doc.saveas(out / f"{c['id']}.dxf")
+
+
+def write_drawings(folder: str | Path, manifest: dict, progress=None) -> dict:
+    """``drawings/`` of a package into ``folder``; returns ``{file: bytes}``.  The
+    molds' DXF files are written by the manifest's ``workers`` processes
+    (:func:`fabshell.core.forked.map_ranges`)."""
+    from ..core.forked import map_ranges, processes
     from ..core.progress import call
 
     folder = Path(folder)
@@ -177,12 +194,15 @@ def write_drawings(folder: str | Path, manifest: dict, progress=None) -> dict:
     M = np.array([c["mold_vertices"] for c in clusters], float)
     d = mold_dimensions(M)
     mirrors = mirror_images(manifest)
-    call(progress, f"drawings: {len(clusters)} molds")
-    layers = {"BOTTOM": 7, "TOP": 5, "SIDES": 3, "DIMENSIONS": 1, "TEXT": 7, "TRIMS": 6}
-    for i, c in enumerate(clusters):
-        doc = new_dxf(ezdxf.units.MM, layers)
-        _draw_mold(doc.modelspace(), c, M[i], d, i, mirrors.get(c["id"]))
-        doc.saveas(out / f"{c['id']}.dxf")
+    n = len(clusters)
+    call(progress, f"drawings: {n} molds")
+    map_ranges(
+        _write_molds,
+        (out, clusters, M, d, mirrors),
+        n,
+        processes(manifest["parameters"].get("workers", 1)),
+        lambda done: call(progress, f"drawings: {done} of {n} molds"),
+    )
     write_dimension_table(out / "molds.csv", manifest, d, mirrors)
     _sheet(out / "molds.pdf", manifest, d)
     return {
@@ -228,41 +248,59 @@ def write_dimension_table(path: Path, manifest: dict, d: MoldDimensions, mirrors
 
 def _sheet(path: Path, manifest: dict, d: MoldDimensions, per_page: int = 12) -> None:
     """``molds.pdf``: every mold's bottom (solid) and top (dashed) outline in plan,
-    its id, count and bottom edge lengths, twelve to a page."""
+    its id, count and bottom edge lengths, twelve to a page (each outline scaled to
+    its cell)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.backends.backend_pdf import PdfPages
 
+    n = len(manifest["clusters"])
+    fig = plt.figure(figsize=(11.69, 8.27))
+    try:
+        with PdfPages(path) as pdf:
+            for start in range(0, n, per_page):
+                _draw_page(fig, manifest, d, range(start, min(start + per_page, n)))
+                pdf.savefig(fig)
+    finally:
+        plt.close(fig)
+
+
+def _draw_page(fig, manifest: dict, d: MoldDimensions, shown: range, cols: int = 4) -> None:
+    """One page of ``molds.pdf`` into ``fig`` (cleared): molds ``shown`` in a grid of
+    ``cols`` columns, one axes for the page (an axes per mold costs four times the
+    time at thousands of molds)."""
+    from matplotlib.collections import LineCollection
+
     clusters = manifest["clusters"]
-    with PdfPages(path) as pdf:
-        for start in range(0, len(clusters), per_page):
-            fig, axes = plt.subplots(3, 4, figsize=(11.69, 8.27))
-            for ax in axes.ravel():
-                ax.set_axis_off()
-            shown = range(start, min(start + per_page, len(clusters)))
-            for ax, i in zip(axes.ravel(), shown, strict=False):
-                c = clusters[i]
-                M = np.asarray(c["mold_vertices"]) * MM
-                for P, style in ((M[:4], "-"), (M[4:], "--")):
-                    Q = np.vstack([P, P[:1]])
-                    ax.plot(Q[:, 0], Q[:, 1], style, color="k", lw=0.8)
-                for j in range(4):
-                    p, q = M[j], M[(j + 1) % 4]
-                    m = 0.5 * (p + q)
-                    ax.annotate(
-                        f"{d.bottom_edges_m[i, j] * MM:.1f}", m[:2], fontsize=6, ha="center"
-                    )
-                ax.set_title(f"{c['id']} x {c['count']}", fontsize=9)
-                ax.set_aspect("equal")
-            fig.suptitle(
-                f"{manifest['case']}: {len(clusters)} molds (bottom solid, top dashed; bottom edges mm); "
-                "drawings/Mxx.dxf has every dimension",
-                fontsize=9,
-            )
-            pdf.savefig(fig)
-            plt.close(fig)
+    rows = -(-len(shown) // cols) if len(shown) > cols else 3
+    fig.clf()
+    ax = fig.add_axes((0.01, 0.01, 0.98, 0.92))
+    ax.set_axis_off()
+    ax.set_xlim(0, cols)
+    ax.set_ylim(0, max(rows, 3))
+    ax.set_aspect("equal")
+    bottoms, tops = [], []
+    for slot, i in enumerate(shown):
+        c = clusters[i]
+        P = np.asarray(c["mold_vertices"], float)[:, :2] * MM
+        cx, cy = slot % cols + 0.5, max(rows, 3) - 0.5 - slot // cols
+        lo, hi = P.min(axis=0), P.max(axis=0)
+        Q = (P - 0.5 * (lo + hi)) * (0.7 / max(float((hi - lo).max()), 1e-9)) + (cx, cy - 0.05)
+        bottoms.append(np.vstack([Q[:4], Q[:1]]))
+        tops.append(np.vstack([Q[4:], Q[4:5]]))
+        for j in range(4):
+            mid = 0.5 * (Q[j] + Q[(j + 1) % 4])
+            ax.text(mid[0], mid[1], f"{d.bottom_edges_m[i, j] * MM:.1f}", fontsize=6, ha="center")
+        ax.text(cx, cy + 0.42, f"{c['id']} x {c['count']}", fontsize=9, ha="center")
+    ax.add_collection(LineCollection(bottoms, colors="k", linewidths=0.8))
+    ax.add_collection(LineCollection(tops, colors="k", linewidths=0.8, linestyles="--"))
+    fig.suptitle(
+        f"{manifest['case']}: {len(clusters)} molds (bottom solid, top dashed; bottom edges mm); "
+        "drawings/Mxx.dxf has every dimension",
+        fontsize=9,
+    )
 
 
 def summary_lines(man: dict) -> list[str]:

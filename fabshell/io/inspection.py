@@ -169,10 +169,17 @@ def inspect_package(
     man = load_manifest(folder)
     els = {e["id"]: e for e in man["elements"]}
     t0 = time.perf_counter()
+    if iges:
+        from ..cad.read import read_iges_solids
+        from ..core.forked import Later
+
+        # read in a second process, beside the STEP files' checks (forked now, while
+        # this process holds little)
+        iges_read = Later(read_iges_solids, folder / "assembly.igs", workers=workers(man))
     call(progress, "inspect: reading assembly.step")
     try:
         assembly = StepFile(folder / "assembly.step")  # read once: solids and overlaps
-        solids = assembly.solids()
+        solids = assembly.solids(workers=workers(man))
     except InspectionError as exc:
         _failed(ins, "solids in assembly.step", exc)
         assembly, solids = None, []
@@ -240,7 +247,7 @@ def inspect_package(
         t = time.perf_counter()
         call(progress, "inspect: reading assembly.igs")
         try:
-            _check_iges(ins, folder, len(els), sum(vols.values()))
+            _check_iges(ins, iges_read, len(els), sum(vols.values()))
         except InspectionError as exc:
             _failed(ins, "solids in assembly.igs (BRep mode)", exc)
         ins.seconds["read_iges"] = time.perf_counter() - t
@@ -379,11 +386,33 @@ def _in_mold_order(points: np.ndarray, order, flipped: bool) -> np.ndarray:
     return np.vstack([top, bottom] if flipped else [bottom, top])
 
 
+def workers(man: dict) -> int:
+    """The processes the manifest's run used (its ``workers``; 0: one per core)."""
+    from ..core.forked import processes
+
+    return processes(man.get("parameters", {}).get("workers", 1))
+
+
+def _read_molds(shared, lo: int, hi: int) -> list:
+    """The solids of mold files ``lo..hi-1`` of ``shared = (folder, clusters)``, each
+    a list of :class:`~fabshell.cad.read.SolidRead` or None when missing or unreadable."""
+    from ..cad.read import read_step_solids
+
+    folder, clusters = shared
+    out = []
+    for c in clusters[lo:hi]:
+        try:
+            out.append(read_step_solids(folder / c["mold_file"], faces=False))
+        except InspectionError:
+            out.append(None)
+    return out
+
+
 def _check_molds(ins: Inspection, folder: Path, man: dict, els: dict, brep) -> dict[str, float]:
     """Every mold file one valid solid with the manifest's mold vertices; every element
     congruent to its mold (B-rep vertices, its trimmed corners' cut points among
     them): ``{mold id: B-rep volume m^3}``."""
-    from ..cad.read import read_step_solids
+    from ..core.forked import map_ranges
 
     worst = 0.0
     problems: list[str] = []
@@ -391,10 +420,11 @@ def _check_molds(ins: Inspection, folder: Path, man: dict, els: dict, brep) -> d
     unmeasured: list[str] = []
     mold_volumes: dict[str, float] = {}
     worst_cut: tuple[str | None, float] = (None, 0.0)
-    for c in man["clusters"]:
-        try:
-            ms = read_step_solids(folder / c["mold_file"], faces=False)
-        except InspectionError:
+    clusters = man["clusters"]
+    shared = (folder, clusters)
+    read = map_ranges(_read_molds, shared, len(clusters), workers(man))
+    for c, ms in zip(clusters, (ms for part in read for ms in part), strict=True):
+        if ms is None:
             problems.append(f"{c['id']}: {c['mold_file']} missing or unreadable")
             unmeasured += c["members"]
             continue
@@ -535,11 +565,11 @@ def _check_volumes_planarity_form(ins: Inspection, folder: Path, man: dict, vols
         )
 
 
-def _check_iges(ins: Inspection, folder: Path, n_elements: int, total_m3: float) -> None:
-    """``assembly.igs``: as many valid solids as elements, the same total volume."""
-    from ..cad.read import read_iges_solids
-
-    n_iges, iges_valid, iges_vol_mm3 = read_iges_solids(folder / "assembly.igs")
+def _check_iges(ins: Inspection, read, n_elements: int, total_m3: float) -> None:
+    """``assembly.igs``: as many valid solids as elements, the same total volume
+    (``read``: :func:`~fabshell.cad.read.read_iges_solids` of it, a
+    :class:`~fabshell.core.forked.Later`)."""
+    n_iges, iges_valid, iges_vol_mm3 = read.result()
     iges_vol = iges_vol_mm3 * MM**3
     ins.checks.append(
         Check(

@@ -1,0 +1,101 @@
+"""Independent pieces of work (one file per mold, one boolean per pair) split over
+forked processes.
+
+A large package has tens of thousands of molds and contacts; each is written or
+checked alone, so ``workers`` processes do the work in about ``1/workers`` of the
+time.  The processes are forked: they inherit ``shared`` (a manifest, OCCT shapes)
+instead of being sent it, and only each range's bounds and result cross between
+processes.  Results come back in range order, so what is written or measured does
+not depend on the number of processes.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from typing import Any
+
+_SHARED: Any = None  # what the forked processes inherit (set before the fork)
+MIN_PER_PROCESS = 8  # fewer items a process than this: the fork costs more than it saves
+
+
+def cores() -> int:
+    """The cores this process may run on."""
+    affinity = getattr(os, "sched_getaffinity", None)
+    return len(affinity(0)) if affinity else (os.cpu_count() or 1)
+
+
+def processes(workers: int, most: int = 8) -> int:
+    """The processes a ``workers`` setting asks for: itself, or 0 for one per core
+    (at most ``most``)."""
+    return int(workers) if workers else max(1, min(most, cores()))
+
+
+def _run_range(fn: Callable, lo: int, hi: int):
+    return fn(_SHARED, lo, hi)
+
+
+def map_ranges(
+    fn: Callable[[Any, int, int], Any],
+    shared: Any,
+    n: int,
+    workers: int,
+    progress: Callable[[int], None] | None = None,
+    chunks_per_worker: int = 8,
+) -> list:
+    """``[fn(shared, lo, hi), ...]`` over consecutive ranges ``[lo, hi)`` covering
+    ``range(n)``, in range order, run in ``workers`` forked processes (in this one
+    when ``workers <= 1`` or there is too little work).  ``fn`` must be a module-level
+    function (it is sent by name); an exception in a process is raised here.
+    ``progress(done)`` is called with the items done as ranges complete."""
+    global _SHARED
+    workers = max(1, min(int(workers), n // MIN_PER_PROCESS))
+    step = max(1, -(-n // (workers * chunks_per_worker)))
+    bounds = [(lo, min(n, lo + step)) for lo in range(0, n, step)]
+    if workers <= 1 or os.name != "posix":
+        out = []
+        for lo, hi in bounds:
+            out.append(fn(shared, lo, hi))
+            if progress is not None:
+                progress(hi)
+        return out
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    _SHARED = shared
+    try:
+        with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork")) as pool:
+            futures = [pool.submit(_run_range, fn, lo, hi) for lo, hi in bounds]
+            out, done = [], 0
+            for (lo, hi), f in zip(bounds, futures, strict=True):
+                out.append(f.result())
+                done += hi - lo
+                if progress is not None:
+                    progress(done)
+            return out
+    finally:
+        _SHARED = None
+
+
+class Later:
+    """``fn(*args)`` started now in a forked process when ``workers >= 2`` (so that it
+    runs beside what this process does next), else run when its result is asked for;
+    :meth:`result` returns it or raises its exception.  ``fn`` must be a module-level
+    function."""
+
+    def __init__(self, fn: Callable, *args, workers: int = 1):
+        self._fn, self._args, self._pool, self._future = fn, args, None, None
+        if workers >= 2 and os.name == "posix":
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            self._pool = ProcessPoolExecutor(1, mp_context=mp.get_context("fork"))
+            self._future = self._pool.submit(fn, *args)
+
+    def result(self):
+        if self._future is None:
+            return self._fn(*self._args)
+        try:
+            return self._future.result()
+        finally:
+            self._pool.shutdown()
