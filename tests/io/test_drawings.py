@@ -128,3 +128,54 @@ def test_dimension_table_and_mirror_pairs(c2_48_package):
     summary = (out / "report" / "summary.md").read_text()
     assert "## Mold dimensions" in summary and "Mirror-image pairs (1" in summary
     assert (out / "drawings" / "molds.pdf").read_bytes()[:5] == b"%PDF-"
+
+
+def _dxf_content(path) -> list:
+    """What a reader sees in a DXF: every entity's type, layer, text and measured
+    dimension (handles and timestamps differ between two writes)."""
+    doc = ezdxf.readfile(path)
+    out = []
+    for e in doc.modelspace():
+        item = [e.dxftype(), e.dxf.layer]
+        if e.dxftype() == "TEXT":
+            item.append(e.dxf.text)
+        elif e.dxftype() == "DIMENSION":
+            item.append(round(float(e.get_measurement()), 9))
+        elif e.dxftype() == "LWPOLYLINE":
+            item.append(np.round(np.array(e.get_points("xy")), 9).tolist())
+        out.append(item)
+    return out
+
+
+def test_drawings_written_by_two_processes_are_those_of_one(c2_48_package, tmp_path):
+    """A package's molds drawn by two forked processes: the same DXF files, one
+    molds.pdf page per twelve molds."""
+    import copy
+    import re as _re
+
+    from fabshell.io.drawings import write_drawings
+
+    _, _, m = c2_48_package
+    big = copy.deepcopy(m)
+    # enough molds for two processes: the manifest's, four times over, renamed
+    big["clusters"] = [
+        dict(c, id=f"M{r}{c['id'][1:]}") for r in range(1, 5) for c in copy.deepcopy(m["clusters"])
+    ]
+    written = {}
+    for workers in (1, 2):
+        big["parameters"] = dict(m["parameters"], workers=workers)
+        folder = tmp_path / f"w{workers}"
+        folder.mkdir()
+        written[workers] = (folder, write_drawings(folder, big))
+    (one, files1), (two, files2) = written[1], written[2]
+    assert sorted(files1) == sorted(files2)
+    dxf = [f for f in files1 if f.endswith(".dxf")]
+    assert len(dxf) == len(big["clusters"])
+    for f in dxf:
+        assert _dxf_content(one / f) == _dxf_content(two / f), f
+    assert (one / "drawings" / "molds.csv").read_text() == (
+        two / "drawings" / "molds.csv"
+    ).read_text()
+    pdf = (two / "drawings" / "molds.pdf").read_bytes()
+    pages = len(_re.findall(rb"/Type /Page(?![s\w])", pdf))
+    assert pages == -(-len(big["clusters"]) // 12)

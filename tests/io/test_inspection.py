@@ -179,3 +179,19 @@ def test_the_nodes_overlap_is_re_measured_from_the_solids(package):
     doc["joints"]["nodes"]["depth_max_mm"] = nodes["depth_max_mm"] / 2
     (folder / "manifest.json").write_text(json.dumps(doc))
     assert not _rows(inspect_package(folder, iges=False, overlaps=False))[name].passed
+
+
+def test_two_processes_measure_what_one_does(package):
+    """The run's ``workers`` share the mold files, the solids' checks and the booleans
+    between them: every row the same as one process's."""
+    import json
+
+    folder, manifest = package
+    tables = []
+    for workers in (1, 2):
+        m = dict(manifest, parameters=dict(manifest["parameters"], workers=workers))
+        (folder / "manifest.json").write_text(json.dumps(m))
+        ins = inspect_package(folder)
+        tables.append([(c.name, c.value, c.manifest, c.passed, c.note) for c in ins.checks])
+    assert tables[0] == tables[1]
+    assert all(row[3] for row in tables[1])
