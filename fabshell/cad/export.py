@@ -288,7 +288,12 @@ def write_brep(folder: Path, manifest: dict, progress=None) -> dict:
     solids, molds = build_solids(manifest, progress)
     colours = cluster_colours(len(manifest["clusters"]))
     idx = {e["id"]: i for i, e in enumerate(manifest["elements"])}
-    solids_mm = [scale_mm(s) for s in solids]
+    # scaled in place: each solid in metres (27 kB) is freed as its copy in mm is
+    # made, so that one copy (1.3 GB at 49,152 elements) is held while the STEP
+    # writer, which needs the most memory, runs
+    solids_mm = solids
+    for i in range(len(solids_mm)):
+        solids_mm[i] = scale_mm(solids_mm[i])
     groups = []
     for ci, c in enumerate(manifest["clusters"]):
         groups.append((c["id"], [(m, solids_mm[idx[m]]) for m in c["members"]], colours[ci]))
