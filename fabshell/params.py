@@ -8,6 +8,7 @@ map onto the same fields.
 
 from __future__ import annotations
 
+import os
 from dataclasses import asdict, dataclass, fields
 from enum import Enum
 from typing import NamedTuple
@@ -362,6 +363,16 @@ class Tolerances:
         return cls(congruence_mm=None, planar_mm=None, joint_open_mm=None, bearing_min=None)
 
 
+def processes(workers: int, most: int = 8) -> int:
+    """The processes a ``workers`` setting asks for: itself, or 0 for one per core
+    of those this process may run on (at most ``most``)."""
+    if workers:
+        return int(workers)
+    affinity = getattr(os, "sched_getaffinity", None)
+    cores = len(affinity(0)) if affinity else (os.cpu_count() or 1)
+    return max(1, min(most, cores))
+
+
 @dataclass(frozen=True)
 class RunParameters:
     """Everything ``fabshell run`` takes besides the input shell (see :data:`PARAMETERS`)."""
@@ -424,8 +435,6 @@ class RunParameters:
     @property
     def search_workers(self) -> int:
         """The number of processes the k search uses (``workers``, 0 = one per core, <= 8)."""
-        from .core.forked import processes
-
         return processes(self.workers)
 
     @property

@@ -280,8 +280,9 @@ def write_brep(folder: Path, manifest: dict, progress=None) -> dict:
     """Write the B-rep files into ``folder``; returns ``{file: bytes}``.  The molds'
     files are written by the manifest's ``workers`` processes
     (:func:`fabshell.core.forked.map_ranges`)."""
-    from ..core.forked import map_ranges, processes
+    from ..core.forked import map_ranges
     from ..core.progress import call
+    from ..params import processes
 
     folder = Path(folder)
     call(progress, f"building {len(manifest['elements'])} solids")

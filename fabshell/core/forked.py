@@ -19,18 +19,6 @@ _SHARED: Any = None  # what the forked processes inherit (set before the fork)
 MIN_PER_PROCESS = 8  # fewer items a process than this: the fork costs more than it saves
 
 
-def cores() -> int:
-    """The cores this process may run on."""
-    affinity = getattr(os, "sched_getaffinity", None)
-    return len(affinity(0)) if affinity else (os.cpu_count() or 1)
-
-
-def processes(workers: int, most: int = 8) -> int:
-    """The processes a ``workers`` setting asks for: itself, or 0 for one per core
-    (at most ``most``)."""
-    return int(workers) if workers else max(1, min(most, cores()))
-
-
 def _run_range(fn: Callable, lo: int, hi: int):
     return fn(_SHARED, lo, hi)
 
@@ -75,27 +63,3 @@ def map_ranges(
             return out
     finally:
         _SHARED = None
-
-
-class Later:
-    """``fn(*args)`` started now in a forked process when ``workers >= 2`` (so that it
-    runs beside what this process does next), else run when its result is asked for;
-    :meth:`result` returns it or raises its exception.  ``fn`` must be a module-level
-    function."""
-
-    def __init__(self, fn: Callable, *args, workers: int = 1):
-        self._fn, self._args, self._pool, self._future = fn, args, None, None
-        if workers >= 2 and os.name == "posix":
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor
-
-            self._pool = ProcessPoolExecutor(1, mp_context=mp.get_context("fork"))
-            self._future = self._pool.submit(fn, *args)
-
-    def result(self):
-        if self._future is None:
-            return self._fn(*self._args)
-        try:
-            return self._future.result()
-        finally:
-            self._pool.shutdown()

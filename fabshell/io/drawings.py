@@ -184,8 +184,9 @@ def write_drawings(folder: str | Path, manifest: dict, progress=None) -> dict:
     """``drawings/`` of a package into ``folder``; returns ``{file: bytes}``.  The
     molds' DXF files are written by the manifest's ``workers`` processes
     (:func:`fabshell.core.forked.map_ranges`)."""
-    from ..core.forked import map_ranges, processes
+    from ..core.forked import map_ranges
     from ..core.progress import call
+    from ..params import processes
 
     folder = Path(folder)
     out = folder / "drawings"

@@ -169,13 +169,6 @@ def inspect_package(
     man = load_manifest(folder)
     els = {e["id"]: e for e in man["elements"]}
     t0 = time.perf_counter()
-    if iges:
-        from ..cad.read import read_iges_solids
-        from ..core.forked import Later
-
-        # read in a second process, beside the STEP files' checks (forked now, while
-        # this process holds little)
-        iges_read = Later(read_iges_solids, folder / "assembly.igs", workers=workers(man))
     call(progress, "inspect: reading assembly.step")
     try:
         assembly = StepFile(folder / "assembly.step")  # read once: solids and overlaps
@@ -202,6 +195,9 @@ def inspect_package(
 
         _check_joints(ins, folder, man, brep, assembly if overlaps else None)
         ins.seconds["joints"] = time.perf_counter() - t
+    # the STEP file's shapes freed before the Rhino and IGES files are read: at 49,152
+    # elements each reader holds GBs
+    del assembly
     t = time.perf_counter()
     call(progress, "inspect: surface")
     try:
@@ -247,7 +243,7 @@ def inspect_package(
         t = time.perf_counter()
         call(progress, "inspect: reading assembly.igs")
         try:
-            _check_iges(ins, iges_read, len(els), sum(vols.values()))
+            _check_iges(ins, folder, len(els), sum(vols.values()))
         except InspectionError as exc:
             _failed(ins, "solids in assembly.igs (BRep mode)", exc)
         ins.seconds["read_iges"] = time.perf_counter() - t
@@ -388,7 +384,7 @@ def _in_mold_order(points: np.ndarray, order, flipped: bool) -> np.ndarray:
 
 def workers(man: dict) -> int:
     """The processes the manifest's run used (its ``workers``; 0: one per core)."""
-    from ..core.forked import processes
+    from ..params import processes
 
     return processes(man.get("parameters", {}).get("workers", 1))
 
@@ -565,11 +561,11 @@ def _check_volumes_planarity_form(ins: Inspection, folder: Path, man: dict, vols
         )
 
 
-def _check_iges(ins: Inspection, read, n_elements: int, total_m3: float) -> None:
-    """``assembly.igs``: as many valid solids as elements, the same total volume
-    (``read``: :func:`~fabshell.cad.read.read_iges_solids` of it, a
-    :class:`~fabshell.core.forked.Later`)."""
-    n_iges, iges_valid, iges_vol_mm3 = read.result()
+def _check_iges(ins: Inspection, folder: Path, n_elements: int, total_m3: float) -> None:
+    """``assembly.igs``: as many valid solids as elements, the same total volume."""
+    from ..cad.read import read_iges_solids
+
+    n_iges, iges_valid, iges_vol_mm3 = read_iges_solids(folder / "assembly.igs")
     iges_vol = iges_vol_mm3 * MM**3
     ins.checks.append(
         Check(

@@ -8,7 +8,7 @@ import os
 import numpy as np
 import pytest
 
-from fabshell.core.forked import MIN_PER_PROCESS, Later, map_ranges
+from fabshell.core.forked import MIN_PER_PROCESS, map_ranges
 from fabshell.errors import InspectionError
 
 
@@ -43,10 +43,3 @@ def test_ranges_come_back_in_order_from_other_processes():
 def test_an_exception_in_a_process_is_raised_with_its_message():
     with pytest.raises(InspectionError, match="item 37 cannot be read"):
         map_ranges(_fails_at, 37, 100, 2)
-
-
-def test_later_runs_beside_and_returns_or_raises():
-    assert Later(os.getpid, workers=2).result() != os.getpid()
-    assert Later(os.getpid, workers=1).result() == os.getpid()
-    with pytest.raises(InspectionError, match="item 0"):
-        Later(_fails_at, 0, 0, 1, workers=2).result()
