@@ -373,6 +373,12 @@ def processes(workers: int, most: int = 8) -> int:
     return max(1, min(most, cores))
 
 
+def manifest_processes(manifest: dict) -> int:
+    """The processes a package's run used (its manifest's ``parameters.workers``):
+    what writing and inspecting its files use."""
+    return processes(manifest.get("parameters", {}).get("workers", 1))
+
+
 @dataclass(frozen=True)
 class RunParameters:
     """Everything ``fabshell run`` takes besides the input shell (see :data:`PARAMETERS`)."""

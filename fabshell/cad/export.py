@@ -282,7 +282,7 @@ def write_brep(folder: Path, manifest: dict, progress=None) -> dict:
     (:func:`fabshell.core.forked.map_ranges`)."""
     from ..core.forked import map_ranges
     from ..core.progress import call
-    from ..params import processes
+    from ..params import manifest_processes
 
     folder = Path(folder)
     call(progress, f"building {len(manifest['elements'])} solids")
@@ -309,7 +309,7 @@ def write_brep(folder: Path, manifest: dict, progress=None) -> dict:
         _write_mold_files,
         (folder / "molds", manifest["clusters"], molds, colours),
         n,
-        processes(manifest["parameters"].get("workers", 1)),
+        manifest_processes(manifest),
         lambda done: call(progress, f"writing molds/: {done} of {n} molds"),
     )
     call(progress, "writing surface.step")

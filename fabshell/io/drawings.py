@@ -186,7 +186,7 @@ def write_drawings(folder: str | Path, manifest: dict, progress=None) -> dict:
     (:func:`fabshell.core.forked.map_ranges`)."""
     from ..core.forked import map_ranges
     from ..core.progress import call
-    from ..params import processes
+    from ..params import manifest_processes
 
     folder = Path(folder)
     out = folder / "drawings"
@@ -201,7 +201,7 @@ def write_drawings(folder: str | Path, manifest: dict, progress=None) -> dict:
         _write_molds,
         (out, clusters, M, d, mirrors),
         n,
-        processes(manifest["parameters"].get("workers", 1)),
+        manifest_processes(manifest),
         lambda done: call(progress, f"drawings: {done} of {n} molds"),
     )
     write_dimension_table(out / "molds.csv", manifest, d, mirrors)
@@ -275,18 +275,18 @@ def _draw_page(fig, manifest: dict, d: MoldDimensions, shown: range, cols: int =
     from matplotlib.collections import LineCollection
 
     clusters = manifest["clusters"]
-    rows = -(-len(shown) // cols) if len(shown) > cols else 3
+    rows = max(3, -(-len(shown) // cols))
     fig.clf()
     ax = fig.add_axes((0.01, 0.01, 0.98, 0.92))
     ax.set_axis_off()
     ax.set_xlim(0, cols)
-    ax.set_ylim(0, max(rows, 3))
+    ax.set_ylim(0, rows)
     ax.set_aspect("equal")
     bottoms, tops = [], []
     for slot, i in enumerate(shown):
         c = clusters[i]
         P = np.asarray(c["mold_vertices"], float)[:, :2] * MM
-        cx, cy = slot % cols + 0.5, max(rows, 3) - 0.5 - slot // cols
+        cx, cy = slot % cols + 0.5, rows - 0.5 - slot // cols
         lo, hi = P.min(axis=0), P.max(axis=0)
         Q = (P - 0.5 * (lo + hi)) * (0.7 / max(float((hi - lo).max()), 1e-9)) + (cx, cy - 0.05)
         bottoms.append(np.vstack([Q[:4], Q[:1]]))

@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InspectionError
-from .inspection import Check, Inspection, _agree, _failed, workers
+from ..params import manifest_processes
+from .inspection import Check, Inspection, _agree, _failed
 
 
 def _check_joints(
@@ -110,7 +111,9 @@ def _check_joints(
     if assembly is None:
         return
     try:
-        vol = assembly.overlap_volumes_mm3(pairs_named + corner_pairs, workers(man)) * 1e-3
+        vol = (
+            assembly.overlap_volumes_mm3(pairs_named + corner_pairs, manifest_processes(man)) * 1e-3
+        )
     except (InspectionError, KeyError) as exc:
         _failed(ins, "joints: volume common to neighbours, cm3 (OCCT common)", exc)
         return
