@@ -281,6 +281,7 @@ def write_brep(folder: Path, manifest: dict, progress=None) -> dict:
     files are written by the manifest's ``workers`` processes
     (:func:`fabshell.core.forked.map_ranges`)."""
     from ..core.forked import map_ranges
+    from ..core.memory import release_freed_memory
     from ..core.progress import call
     from ..params import manifest_processes
 
@@ -300,8 +301,11 @@ def write_brep(folder: Path, manifest: dict, progress=None) -> dict:
         groups.append((c["id"], [(m, solids_mm[idx[m]]) for m in c["members"]], colours[ci]))
     call(progress, "writing assembly.step")
     write_step_solids(folder / "assembly.step", None, groups=groups)
+    release_freed_memory()  # the STEP writer's model, GBs at 49,152 solids
     call(progress, "writing assembly.igs")
     write_iges(folder / "assembly.igs", solids_mm)
+    del groups, solids_mm, solids
+    release_freed_memory()
     (folder / "molds").mkdir(exist_ok=True)
     n = len(molds)
     call(progress, f"writing molds/: {n} molds")

@@ -50,6 +50,10 @@ def map_ranges(
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
+    from .memory import release_freed_memory
+
+    # the processes inherit this one's pages: not the ones it has freed
+    release_freed_memory()
     _SHARED = shared
     try:
         with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork")) as pool:

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.memory import release_freed_memory
 from ..elements.trims import (
     TRIMMED_FACES,
     element_trims_m,
@@ -197,9 +198,10 @@ def inspect_package(
 
         _check_joints(ins, folder, man, brep, assembly if overlaps else None)
         ins.seconds["joints"] = time.perf_counter() - t
-    # the STEP file's shapes freed before the Rhino and IGES files are read: at 49,152
-    # elements each reader holds GBs
+    # the STEP file's shapes freed (and their pages returned) before the Rhino and
+    # IGES files are read: at 49,152 elements each reader holds GBs
     del assembly
+    release_freed_memory()
     t = time.perf_counter()
     call(progress, "inspect: surface")
     try:

@@ -81,6 +81,12 @@ def levenberg_marquardt(
         floor = 1e-12 * d.max()
         accepted = False
         for _ in range(12):
+            late = time.perf_counter() - t0 > max_seconds
+            if late:
+                # each rejected trial costs a factorization (minutes for a batch of a
+                # 49,152-face shell): the limit is checked between trials, not only
+                # between steps, so that one step cannot overrun it many times over
+                break
             try:
                 step = -ldl.factor(A, diagonal=h + mu * d + floor).solve(g)
             except RuntimeError:
@@ -101,7 +107,7 @@ def levenberg_marquardt(
         if progress:
             progress(f"least squares step {it}, misfit {cost:.3g}")
         if not accepted:
-            stopped = "no decrease"
+            stopped = "time" if late else "no decrease"
             break
         if give_up is not None and give_up(it, z):
             stopped = "gave up"

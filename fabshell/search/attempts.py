@@ -48,6 +48,7 @@ class Attempts:
         mu0: float | None = None,
         guarded: bool | None = None,
         whole: bool = False,
+        seconds_left: float | None = None,
     ):
         """Merge ``pairs`` and optimize from ``st``; returns (new state or None, metrics, result).
 
@@ -72,6 +73,10 @@ class Attempts:
 
         ``whole``: the whole shell's problem even with ``local_merges`` (the final
         pass's whole-shell stage).
+
+        ``seconds_left``: the search's time left (in this process, whose clock the
+        deadline is on): the least squares stops there if before its own limit
+        (a batch of a 49,152-face shell took one 345 s step past a 600 s budget).
 
         The metrics returned: None for an attempt given up (not measured) or
         with degenerate elements, the :class:`VertexMetrics` for one whose
@@ -99,6 +104,8 @@ class Attempts:
             prob.opt = replace(prob.opt, lsq_wall=self.tuning.guard_wall, return_within=True)
         if mu0 is not None:
             prob.opt = replace(prob.opt, lm_mu0=mu0, lm_carry_mu=True)
+        if seconds_left is not None and seconds_left < prob.opt.max_seconds:
+            prob.opt = replace(prob.opt, max_seconds=max(seconds_left, 1.0))
         z0 = prob.initial_z()
         prefix = f"k search: trying {a.k} molds ({note.strip() or 'attempt'}): "
         res = optimize(
@@ -232,7 +239,14 @@ class Attempts:
             return None, list(entry.records), entry.implicated
         n0 = len(self.records)
         new, _, info = self.attempt(
-            st, pairs, note, give_up=give_up, mu0=mu0, guarded=guarded, whole=whole
+            st,
+            pairs,
+            note,
+            give_up=give_up,
+            mu0=mu0,
+            guarded=guarded,
+            whole=whole,
+            seconds_left=self.deadline.clock_s - time.perf_counter(),
         )
         bad = None
         if new is None and batch:

@@ -480,6 +480,26 @@ def test_levenberg_marquardt_with_an_unknown_no_residual_depends_on():
     assert res.z[2] == 7.0  # nothing moves it
 
 
+def test_levenberg_marquardt_checks_its_time_limit_between_trial_steps():
+    """A step whose trials are all rejected tries 12 dampings, each a factorization
+    (minutes for a 49,152-face shell's batch): past the time limit it stops before
+    the next trial, not only after the step."""
+    import scipy.sparse as sp
+
+    from fabshell.optim.lsq import levenberg_marquardt
+
+    def fun(z):  # a kink at 0: every step along the (false) gradient goes uphill
+        return np.array([1.0 + 1e6 * abs(z[0])])
+
+    def jac(z):
+        return sp.csr_matrix(np.array([[1.0]]))
+
+    free = levenberg_marquardt(fun, jac, np.zeros(1), max_iterations=5, max_seconds=1e9)
+    assert (free.stopped, free.evaluations) == ("no decrease", 13)
+    late = levenberg_marquardt(fun, jac, np.zeros(1), max_iterations=5, max_seconds=0.0)
+    assert (late.stopped, late.evaluations) == ("time", 1)
+
+
 def _coupled_grid(rng, m: int = 30, n_sets: int = 60, per: int = 30):
     """A grid Laplacian's normal matrix with ``n_sets`` extra unknowns, each tied to
     ``per`` scattered grid unknowns (as a big batch ties the mold features of
