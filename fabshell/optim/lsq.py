@@ -41,6 +41,7 @@ def levenberg_marquardt(
     give_up=None,
     max_iterations: int = 60,
     max_seconds: float = 60.0,
+    deadline: float | None = None,
     mu0: float = 1e-3,
     progress=None,
     ldl: PatternLDL | None = None,
@@ -51,7 +52,8 @@ def levenberg_marquardt(
     early (e.g. once every tolerance holds), ``give_up(iteration, z)`` too
     (e.g. when the point is still far from feasible after a few steps).  Stops on ``done``, on a
     relative cost decrease below 1e-6 over three accepted steps, or on the
-    limits.  ``ldl``: the :class:`~fabshell.core.sparse.PatternLDL` to refactorise (one
+    limits: ``max_seconds`` after a step, ``deadline`` (an absolute
+    ``time.perf_counter()``) between a step's trial dampings too.  ``ldl``: the :class:`~fabshell.core.sparse.PatternLDL` to refactorise (one
     problem's calls share it: their matrices keep nearly one pattern); by
     default a new one.
     """
@@ -81,11 +83,11 @@ def levenberg_marquardt(
         floor = 1e-12 * d.max()
         accepted = False
         for _ in range(12):
-            late = time.perf_counter() - t0 > max_seconds
+            late = deadline is not None and time.perf_counter() > deadline
             if late:
                 # each rejected trial costs a factorization (minutes for a batch of a
-                # 49,152-face shell): the limit is checked between trials, not only
-                # between steps, so that one step cannot overrun it many times over
+                # 49,152-face shell): a deadline is checked between trials, so that
+                # one step cannot overrun it many times over
                 break
             try:
                 step = -ldl.factor(A, diagonal=h + mu * d + floor).solve(g)
@@ -115,7 +117,9 @@ def levenberg_marquardt(
         if stall >= 3:
             stopped = "converged"
             break
-        if time.perf_counter() - t0 > max_seconds:
+        if time.perf_counter() - t0 > max_seconds or (
+            deadline is not None and time.perf_counter() > deadline
+        ):
             stopped = "time"
             break
     else:

@@ -59,7 +59,10 @@ class OptimizeOptions:
 
     algorithm: str = "LD_MMA"
     max_evaluations: int = 300
-    max_seconds: float = 120.0
+    max_seconds: float = 120.0  # checked after each least-squares step
+    # an absolute time.perf_counter() at which the least squares stops, checked
+    # between a step's trial dampings too (the search's deadline; None: none)
+    deadline_s: float | None = None
     lm_iterations: int = 40
     lsq_rounds: int = 6
     stall_iterations: int = (

@@ -98,6 +98,7 @@ def optimize(
             mu0=mu0,
             max_iterations=p.opt.lm_iterations,
             max_seconds=max(p.opt.max_seconds - (time.perf_counter() - t0), 1.0),
+            deadline=p.opt.deadline_s,
             progress=progress,
         )
         z = lm.z
@@ -110,6 +111,8 @@ def optimize(
         w = max(worst.values())
         bad = [b for b in p.lsq_block_names() if worst.get(b, 0.0) > 1.0]
         if not bad or time.perf_counter() - t0 > p.opt.max_seconds:
+            break
+        if p.opt.deadline_s is not None and time.perf_counter() > p.opt.deadline_s:
             break
         if w < 0.97 * best_worst:
             best_worst, stalled_rounds = w, 0

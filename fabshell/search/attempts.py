@@ -48,7 +48,7 @@ class Attempts:
         mu0: float | None = None,
         guarded: bool | None = None,
         whole: bool = False,
-        seconds_left: float | None = None,
+        deadline_s: float | None = None,
     ):
         """Merge ``pairs`` and optimize from ``st``; returns (new state or None, metrics, result).
 
@@ -74,9 +74,10 @@ class Attempts:
         ``whole``: the whole shell's problem even with ``local_merges`` (the final
         pass's whole-shell stage).
 
-        ``seconds_left``: the search's time left (in this process, whose clock the
-        deadline is on): the least squares stops there if before its own limit
-        (a batch of a 49,152-face shell took one 345 s step past a 600 s budget).
+        ``deadline_s``: the search's deadline (``time.perf_counter()`` of this
+        process, whose clock it is on): the least squares stops there, between
+        its trial steps too (a batch of a 49,152-face shell took one 345 s step
+        past a 600 s budget).
 
         The metrics returned: None for an attempt given up (not measured) or
         with degenerate elements, the :class:`VertexMetrics` for one whose
@@ -104,8 +105,8 @@ class Attempts:
             prob.opt = replace(prob.opt, lsq_wall=self.tuning.guard_wall, return_within=True)
         if mu0 is not None:
             prob.opt = replace(prob.opt, lm_mu0=mu0, lm_carry_mu=True)
-        if seconds_left is not None and seconds_left < prob.opt.max_seconds:
-            prob.opt = replace(prob.opt, max_seconds=max(seconds_left, 1.0))
+        if deadline_s is not None and deadline_s < float("inf"):
+            prob.opt = replace(prob.opt, deadline_s=deadline_s)
         z0 = prob.initial_z()
         prefix = f"k search: trying {a.k} molds ({note.strip() or 'attempt'}): "
         res = optimize(
@@ -246,7 +247,7 @@ class Attempts:
             mu0=mu0,
             guarded=guarded,
             whole=whole,
-            seconds_left=self.deadline.clock_s - time.perf_counter(),
+            deadline_s=self.deadline.clock_s,
         )
         bad = None
         if new is None and batch:

@@ -480,10 +480,12 @@ def test_levenberg_marquardt_with_an_unknown_no_residual_depends_on():
     assert res.z[2] == 7.0  # nothing moves it
 
 
-def test_levenberg_marquardt_checks_its_time_limit_between_trial_steps():
+def test_levenberg_marquardt_checks_its_deadline_between_trial_steps():
     """A step whose trials are all rejected tries 12 dampings, each a factorization
-    (minutes for a 49,152-face shell's batch): past the time limit it stops before
-    the next trial, not only after the step."""
+    (minutes for a 49,152-face shell's batch): past its deadline it stops before
+    the next trial, not only after the step; ``max_seconds`` is checked after a step."""
+    import time
+
     import scipy.sparse as sp
 
     from fabshell.optim.lsq import levenberg_marquardt
@@ -494,9 +496,11 @@ def test_levenberg_marquardt_checks_its_time_limit_between_trial_steps():
     def jac(z):
         return sp.csr_matrix(np.array([[1.0]]))
 
-    free = levenberg_marquardt(fun, jac, np.zeros(1), max_iterations=5, max_seconds=1e9)
+    free = levenberg_marquardt(fun, jac, np.zeros(1), max_iterations=5, max_seconds=0.0)
     assert (free.stopped, free.evaluations) == ("no decrease", 13)
-    late = levenberg_marquardt(fun, jac, np.zeros(1), max_iterations=5, max_seconds=0.0)
+    late = levenberg_marquardt(
+        fun, jac, np.zeros(1), max_iterations=5, deadline=time.perf_counter()
+    )
     assert (late.stopped, late.evaluations) == ("time", 1)
 
 
