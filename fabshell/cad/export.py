@@ -304,8 +304,8 @@ def write_brep(folder: Path, manifest: dict, progress=None) -> dict:
     release_freed_memory()  # the STEP writer's model, GBs at 49,152 solids
     call(progress, "writing assembly.igs")
     write_iges(folder / "assembly.igs", solids_mm)
+    # freed before the molds' processes are forked (map_ranges returns the pages)
     del groups, solids_mm, solids
-    release_freed_memory()
     (folder / "molds").mkdir(exist_ok=True)
     n = len(molds)
     call(progress, f"writing molds/: {n} molds")

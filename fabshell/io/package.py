@@ -101,16 +101,12 @@ def write_fabrication_files(folder: Path, manifest: dict, progress=None) -> dict
     package into ``folder``; returns ``{file: bytes}``."""
     from ..cad.export import write_brep
     from ..cad.rhino import write_3dm
-    from ..core.memory import release_freed_memory
     from .bom import write_bom
     from .drawings import write_drawings
     from .marking_plan import write_site_files
 
     files = write_brep(folder, manifest, progress=progress)
     files["assembly.3dm"] = write_3dm(folder / "assembly.3dm", manifest, progress)
-    # the writers' freed pages returned before the drawings' processes are forked
-    # (at 12,288 elements 1.4 GB of the 1.9 GB resident)
-    release_freed_memory()
     files.update(write_drawings(folder, manifest, progress))
     files.update(write_site_files(folder, manifest, progress))
     write_bom(folder / "bom.csv", manifest, manifest["parameters"]["density_kg_m3"])

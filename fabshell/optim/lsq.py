@@ -53,11 +53,16 @@ def levenberg_marquardt(
     (e.g. when the point is still far from feasible after a few steps).  Stops on ``done``, on a
     relative cost decrease below 1e-6 over three accepted steps, or on the
     limits: ``max_seconds`` after a step, ``deadline`` (an absolute
-    ``time.perf_counter()``) between a step's trial dampings too.  ``ldl``: the :class:`~fabshell.core.sparse.PatternLDL` to refactorise (one
+    ``time.perf_counter()``) between a step's trial dampings too.  ``ldl``:
+    the :class:`~fabshell.core.sparse.PatternLDL` to refactorise (one
     problem's calls share it: their matrices keep nearly one pattern); by
     default a new one.
     """
     t0 = time.perf_counter()
+
+    def past_deadline() -> bool:
+        return deadline is not None and time.perf_counter() > deadline
+
     z = np.asarray(z0, float).copy()
     r = fun(z)
     cost = 0.5 * float(r @ r)
@@ -83,7 +88,7 @@ def levenberg_marquardt(
         floor = 1e-12 * d.max()
         accepted = False
         for _ in range(12):
-            late = deadline is not None and time.perf_counter() > deadline
+            late = past_deadline()
             if late:
                 # each rejected trial costs a factorization (minutes for a batch of a
                 # 49,152-face shell): a deadline is checked between trials, so that
@@ -117,9 +122,7 @@ def levenberg_marquardt(
         if stall >= 3:
             stopped = "converged"
             break
-        if time.perf_counter() - t0 > max_seconds or (
-            deadline is not None and time.perf_counter() > deadline
-        ):
+        if time.perf_counter() - t0 > max_seconds or past_deadline():
             stopped = "time"
             break
     else:

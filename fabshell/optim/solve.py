@@ -110,9 +110,9 @@ def optimize(
         worst = p.worst(z)
         w = max(worst.values())
         bad = [b for b in p.lsq_block_names() if worst.get(b, 0.0) > 1.0]
-        if not bad or time.perf_counter() - t0 > p.opt.max_seconds:
-            break
-        if p.opt.deadline_s is not None and time.perf_counter() > p.opt.deadline_s:
+        now = time.perf_counter()
+        late = p.opt.deadline_s is not None and now > p.opt.deadline_s
+        if not bad or now - t0 > p.opt.max_seconds or late:
             break
         if w < 0.97 * best_worst:
             best_worst, stalled_rounds = w, 0

@@ -105,7 +105,7 @@ class Attempts:
             prob.opt = replace(prob.opt, lsq_wall=self.tuning.guard_wall, return_within=True)
         if mu0 is not None:
             prob.opt = replace(prob.opt, lm_mu0=mu0, lm_carry_mu=True)
-        if deadline_s is not None and deadline_s < float("inf"):
+        if deadline_s is not None:
             prob.opt = replace(prob.opt, deadline_s=deadline_s)
         z0 = prob.initial_z()
         prefix = f"k search: trying {a.k} molds ({note.strip() or 'attempt'}): "
