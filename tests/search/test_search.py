@@ -737,3 +737,33 @@ def test_no_merge_is_kept_whose_contacts_the_setbacks_leave_short_of_the_bearing
     _, ms2, _ = set_back(mesh, st.x, a, st.slot_bevels, *built, max_rounds=2)
     two = contact_joints(ms2.elements.vertices, pairs, bodies=False).bearing_min
     np.testing.assert_allclose(first, two, rtol=0, atol=1e-12)
+
+
+def test_the_orbits_repair_is_stopped_by_the_search_deadline_only():
+    """A shell that is not exactly symmetric has orbits that miss a tolerance; the
+    search optimizes them once ("orbits optimized") and merges from there.  That
+    repair is stopped only by the search's deadline, not by a single attempt's
+    safety limit (60 s), whose cut left a 49,152-face vault's orbits unconverged
+    on a slower machine and every later merge failing; a merge keeps the limit."""
+    planar = formfound("c2-48").planar.mesh
+    sym = detect_symmetry(planar)
+    planar = symmetrize(planar, sym)
+    # one interior vertex and its images 3 mm up: their faces are no longer planar
+    x = planar.vertices.copy()
+    v = int(np.flatnonzero(~planar.boundary_vertex_mask)[0])
+    x[sym.vertex_rep == sym.vertex_rep[v], 2] += 0.003
+    bent = planar.with_vertices(x)
+    s = MergeSearch(bent, build_design_surface(planar), sym, RunParameters(workers=1))
+    r = s.run()
+    orbits, repair = r.records[0], r.records[1]
+    assert orbits.note == "symmetry orbits" and not orbits.feasible
+    assert repair.note.startswith("orbits optimized") and repair.feasible
+    assert r.feasible and r.k < sym.n_orbits
+    # the rule itself: the repair has no limit of its own, a merge keeps it
+    st = s.initial_state()
+    s.deadline = Stop(s.t0 + 1e6)
+    *_, (prob, _, _) = s.attempt(st, [], "orbits optimized", deadline_s=s.deadline.clock_s)
+    assert prob.opt.max_seconds == float("inf") and prob.opt.deadline_s == s.deadline.clock_s
+    c = s.candidates(st, set(), 2)[0]
+    *_, (prob, _, _) = s.attempt(st, [c], "a merge", give_up=True, deadline_s=s.deadline.clock_s)
+    assert prob.opt.max_seconds == s.opt.max_seconds < float("inf")
