@@ -107,14 +107,17 @@ class Attempts:
             prob.opt = replace(prob.opt, lm_mu0=mu0, lm_carry_mu=True)
         if deadline_s is not None:
             prob.opt = replace(prob.opt, deadline_s=deadline_s)
-            if not pairs:
-                # the orbits' repair (a shell not exactly symmetric): every later
-                # attempt starts from it, so only the search's deadline stops it,
-                # not the single attempt's safety limit.  A 49,152-face vault's
-                # took 14 steps and ~55 s on one machine and was kept, and on
-                # another was cut by the 60 s limit after 68 s, unconverged, and
-                # every merge after it failed (the package stayed at k = N).
-                prob.opt = replace(prob.opt, max_seconds=float("inf"))
+        if self.params.max_attempts or (deadline_s is not None and not pairs):
+            # No clock but the search's own deadline.  With an attempt budget the
+            # answer must not depend on the machine's speed, and the single
+            # attempt's safety limit (60 s) is a clock: at 49,152 faces one
+            # least-squares step of a batch took longer than that.  And the
+            # orbits' repair (a shell not exactly symmetric), which every later
+            # attempt starts from: a 49,152-face vault's took 14 steps and ~55 s
+            # on one machine and was kept, and on another was cut by the limit
+            # after 68 s, unconverged, and every merge after it failed (the
+            # package stayed at k = N).  The steps' limits still bound an attempt.
+            prob.opt = replace(prob.opt, max_seconds=float("inf"))
         z0 = prob.initial_z()
         prefix = f"k search: trying {a.k} molds ({note.strip() or 'attempt'}): "
         res = optimize(

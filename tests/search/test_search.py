@@ -767,3 +767,29 @@ def test_the_orbits_repair_is_stopped_by_the_search_deadline_only():
     c = s.candidates(st, set(), 2)[0]
     *_, (prob, _, _) = s.attempt(st, [c], "a merge", give_up=True, deadline_s=s.deadline.clock_s)
     assert prob.opt.max_seconds == s.opt.max_seconds < float("inf")
+
+
+def test_with_an_attempt_budget_no_single_attempt_is_cut_by_a_clock():
+    """With ``max_attempts`` the answer must not depend on the machine's speed, so
+    the single attempt's safety limit (60 s, which one least-squares step of a
+    49,152-face batch exceeded) does not apply: a search whose limit is made far
+    too short gives the same answer as with the default; with a time budget the
+    same limit cuts every attempt and the answer differs."""
+    from dataclasses import replace
+
+    planar = formfound("c2-48").planar.mesh
+    sym = detect_symmetry(planar)
+    planar = symmetrize(planar, sym)
+    design = build_design_surface(planar)
+
+    def search(short_limit: bool, **params):
+        p = RunParameters(workers=1, **params)
+        s = MergeSearch(planar, design, sym, p)
+        if short_limit:
+            s = MergeSearch(planar, design, sym, p, options=replace(s.opt, max_seconds=1e-9))
+        return s.run()
+
+    budget = {"max_attempts": 40, "max_seconds": 1e6}
+    same_answer(search(False, **budget), search(True, **budget))
+    timed, cut = search(False, max_seconds=60.0), search(True, max_seconds=60.0)
+    assert cut.k > timed.k or len(cut.records) != len(timed.records)
