@@ -343,57 +343,129 @@ def element_trims(
     return np.take_along_axis(np.asarray(slot_trims)[labels], corner_slot, axis=1)
 
 
+def _dart_piece_rings() -> np.ndarray:
+    """``(4, 2, 5)``: for a dart whose reflex corner is ``r``, the bottom-ring indices
+    of its two convex pieces, cut along the diagonal from the reflex corner to the
+    opposite corner's nearer cut point: ``b_r ... b_o`` (5 points) and
+    ``b_o ... a_r`` (4, the last repeated; ``a_r = b_r``, a reflex corner is never
+    trimmed).  The diagonal from a dart's reflex corner lies inside it, so both
+    pieces are convex and their union is the dart."""
+    rings = np.empty((4, 2, 5), np.int64)
+    for reflex in range(4):
+        r, o = 2 * reflex, 2 * ((reflex + 2) % 4)
+        rings[reflex, 0] = np.arange(r + 1, r + 6) % 8
+        rings[reflex, 1] = np.r_[np.arange(o + 1, o + 5), o + 4] % 8
+    return rings
+
+
+_DART_PIECE_RINGS = _dart_piece_rings()
+
+
 def _pieces(P: np.ndarray, reflex: int) -> list[np.ndarray]:
     """A trimmed element ``P (16, 3)`` as convex pieces: itself when convex
-    (``reflex`` -1), else the two cut along the diagonal from its reflex corner to
-    the opposite corner's nearer cut point (the diagonal from a dart's reflex
-    corner lies inside it, so both pieces are convex and their union is it)."""
+    (``reflex`` -1), else its two pieces (:data:`_DART_PIECE_RINGS`), 10 points each,
+    bottom ring then top ring."""
     if reflex < 0:
         return [P]
-    r, o = 2 * reflex, 2 * ((reflex + 2) % 4)
-    one = (np.arange(r + 1, r + 1 + (o + 1 - r - 1) % 8 + 1)) % 8  # b_r ... b_o
-    two = (np.arange(o + 1, o + 1 + (r - o - 1) % 8 + 1)) % 8  # b_o ... a_r
-    return [P[np.concatenate([ring, ring + 8])] for ring in (one, two)]
+    return [P[np.r_[ring, ring + 8]] for ring in _DART_PIECE_RINGS[reflex]]
 
 
-def _hull_axes(Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(face normals, edge directions)`` of the convex hull of the points ``Q``."""
-    from scipy.spatial import ConvexHull
+def _piece_features() -> dict[int, tuple[list[np.ndarray], np.ndarray, np.ndarray]]:
+    """For a piece of ``p`` points (16: a convex trimmed element; 10: a dart's piece,
+    :func:`_pieces`), indices into its points: ``(planar faces, triangles (t, 3),
+    segments (e, 2))``, a superset of its hull's faces and edge directions.
 
-    h = ConvexHull(np.unique(np.round(Q, 12), axis=0))
-    e = h.points[h.simplices[:, [1, 2, 0]]] - h.points[h.simplices]
-    return h.equations[:, :3], e.reshape(-1, 3)
+    Every face of a trimmed element is planar (its bottom is a best-fit plane,
+    its top parallel, its sides and chamfers planes), and each top edge is
+    parallel to the bottom edge below it, so a convex element needs its ten faces
+    and twelve edges (as :func:`trimmed_depths`).  A dart's piece adds the cut
+    along its diagonal, between two vertical lines that are in general skew:
+    that face is given by the four triangles of both its splits, its top edge
+    and both its diagonals, whichever way the hull would triangulate it."""
+    ring8 = np.arange(8)
+    convex = (
+        [np.asarray(f) for f in TRIMMED_FACES],
+        np.zeros((0, 3), np.int64),
+        np.r_[np.c_[ring8, (ring8 + 1) % 8], np.c_[ring8[::2], ring8[::2] + 8]],
+    )
+    i = np.arange(4)
+    b, c, d, e = 4, 0, 5, 9  # the cut: bottom b_o -> b_r (or a_r -> b_o), then its top
+    piece = (
+        [np.arange(5), np.arange(5, 10)] + [np.array([j, j + 1, j + 6, j + 5]) for j in i],
+        np.array([[b, c, d], [b, d, e], [b, c, e], [c, d, e]]),
+        np.r_[
+            np.c_[i, i + 1], [[b, c], [e, d], [b, d], [c, e]], np.c_[np.arange(5), np.arange(5) + 5]
+        ],
+    )
+    return {16: convex, 10: piece}
 
 
-def _piece_depth(A: np.ndarray, B: np.ndarray) -> float:
-    """The separating-axis depth of two convex point sets (their hulls)."""
+_PIECE_FEATURES = _piece_features()
+
+
+def _hull_depths(A: np.ndarray, B: np.ndarray, chunk: int = 256) -> np.ndarray:
+    """``(m,)``: the separating-axis depth of convex pieces ``A (m, p, 3)``,
+    ``B (m, p', 3)`` (p, p' in 16, 10; :func:`_piece_features`): the normals of
+    their faces and the cross products of their edges."""
     from .joints import _axis_overlap
 
-    na, ea = _hull_axes(A)
-    nb, eb = _hull_axes(B)
-    axes = np.concatenate([na, nb, cross(ea[:, None], eb[None]).reshape(-1, 3)])
-    return float(_axis_overlap(axes[None], A[None], B[None])[0])
+    out = np.empty(len(A))
+    for s in range(0, len(A), chunk):
+        a, b = A[s : s + chunk], B[s : s + chunk]
+        axes, edges = [], []
+        for P in (a, b):
+            faces, tris, segs = _PIECE_FEATURES[P.shape[1]]
+            for f in faces:  # Newell's normal of a planar polygon
+                F = P[:, f]
+                axes.append(cross(F, np.roll(F, -1, axis=1)).sum(axis=1)[:, None])
+            T = P[:, tris]
+            axes.append(cross(T[:, :, 1] - T[:, :, 0], T[:, :, 2] - T[:, :, 0]))
+            edges.append(P[:, segs[:, 1]] - P[:, segs[:, 0]])
+        axes.append(cross(edges[0][:, :, None], edges[1][:, None]).reshape(len(a), -1, 3))
+        out[s : s + chunk] = _axis_overlap(np.concatenate(axes, axis=1), a, b)
+    return out
+
+
+def _dart_depths(P: np.ndarray, reflex: np.ndarray, ia: np.ndarray, ib: np.ndarray):
+    """``(m,)``: the depths of pairs ``ia, ib`` of trimmed elements ``P (N, 16, 3)`` of
+    which at least one is a dart (``reflex (N,)`` its reflex corner, -1 none):
+    piece by piece (:func:`_pieces`), the deepest two pieces' depth."""
+
+    def pieces(el) -> list[np.ndarray]:
+        """Each element's pieces, ``(m, 10 or 16, 3)`` each: one if none is a dart."""
+        r = reflex[el]
+        if (r < 0).all():
+            return [P[el]]
+        ring = _DART_PIECE_RINGS[r]  # (m, 2, 5)
+        idx = np.concatenate([ring, ring + 8], axis=2)
+        return [np.take_along_axis(P[el], idx[:, i, :, None], axis=1) for i in (0, 1)]
+
+    out = np.full(len(ia), -np.inf)
+    dart_a, dart_b = reflex[ia] >= 0, reflex[ib] >= 0
+    for rows in (dart_a & dart_b, dart_a & ~dart_b, ~dart_a & dart_b):
+        rows = np.flatnonzero(rows)
+        for A in pieces(ia[rows]) if rows.size else []:
+            for B in pieces(ib[rows]):
+                out[rows] = np.maximum(out[rows], _hull_depths(A, B))
+    return out
 
 
 def body_depths_trimmed(V: np.ndarray, trims_m: np.ndarray, ia, ib) -> np.ndarray:
     """``(m,)``: how deep elements ``V[ia]``, ``V[ib]`` interpenetrate with their corner
     trims ``trims_m (N, 4)`` (m; <= 0: apart).  Convex pairs by the separating-axis
     test of the trimmed prisms (:func:`trimmed_depths`); a pair with a dart piece
-    by piece (:func:`_pieces`, their hulls), the deepest pieces' depth."""
+    by piece (:func:`_dart_depths`), the deepest pieces' depth."""
     from .joints import reflex_corners
 
-    ia, ib = np.asarray(ia), np.asarray(ib)
+    ia, ib = np.asarray(ia, np.int64), np.asarray(ib, np.int64)
     P = trimmed_points(V, trims_m)
     reflex = reflex_corners(V)
     out = np.empty(len(ia))
     convex = (reflex[ia] < 0) & (reflex[ib] < 0)
     if convex.any():
         out[convex] = trimmed_depths(P[ia[convex]], P[ib[convex]])
-    for i in np.flatnonzero(~convex):
-        a, b = ia[i], ib[i]
-        out[i] = max(
-            _piece_depth(x, y) for x in _pieces(P[a], reflex[a]) for y in _pieces(P[b], reflex[b])
-        )
+    if not convex.all():
+        out[~convex] = _dart_depths(P, reflex, ia[~convex], ib[~convex])
     return out
 
 

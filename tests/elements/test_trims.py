@@ -138,3 +138,72 @@ def test_a_dart_is_cut_into_two_convex_pieces_and_its_neighbour_trimmed_at_its_n
     assert not cuts[0, 0].any() and cuts[0, 1].tolist() == [False, True, False, False]
     # apart as built: nothing to trim
     assert body_depths_trimmed(V, np.zeros((2, 4)), [0], [1])[0] <= 1e-9
+
+
+def _hull_depth(A: np.ndarray, B: np.ndarray) -> float:
+    """The separating-axis depth of the convex hulls of point sets ``A``, ``B`` from
+    scipy's hulls: every facet normal of either, every cross product of their
+    edges (the reference the fixed-combinatorics test is checked against)."""
+    from scipy.spatial import ConvexHull
+
+    from fabshell.core.geometry import cross
+    from fabshell.elements.joints import _axis_overlap
+
+    def axes(Q):
+        h = ConvexHull(np.unique(np.round(Q, 12), axis=0))
+        e = h.points[h.simplices[:, [1, 2, 0]]] - h.points[h.simplices]
+        return h.equations[:, :3], e.reshape(-1, 3)
+
+    (na, ea), (nb, eb) = axes(A), axes(B)
+    ax = np.concatenate([na, nb, cross(ea[:, None], eb[None]).reshape(-1, 3)])
+    return float(_axis_overlap(ax[None], A[None], B[None])[0])
+
+
+def test_darts_depths_match_their_pieces_hulls_and_occt_on_a_built_in_shell(rng):
+    """c1-912's elements (16 darts; bisector bevels, each turned by up to 0.02 rad) with
+    random corner trims: every pair with a dart
+    that meets at a node or shares an edge, measured piece by piece by the fixed
+    faces and edges of the pieces, is as deep as scipy's hulls of the same pieces
+    say wherever either finds an overlap, apart wherever they are; and OCCT's
+    common of the trimmed solids has volume exactly where the depth is clearly
+    positive."""
+    from conftest import formfound
+
+    from fabshell.cad.export import make_solid
+    from fabshell.core.geometry import best_fit_planes
+    from fabshell.elements.hexahedra import build_elements, exact_bevels
+    from fabshell.elements.joints import reflex_corners
+    from fabshell.elements.metrics import contacts, vertex_pairs
+    from fabshell.elements.trims import _pieces, trim_caps
+
+    mesh = formfound("c1-912").planar.mesh
+    Q = mesh.vertices[mesh.faces]
+    bevels = exact_bevels(mesh, best_fit_planes(Q)[1]) + rng.uniform(-0.02, 0.02, (len(Q), 4))
+    V = build_elements(Q, 0.1, bevels).vertices
+    reflex = reflex_corners(V)
+    assert np.count_nonzero(reflex >= 0) >= 8
+    pairs = np.concatenate([vertex_pairs(mesh)[:, [0, 2]], contacts(mesh)[:, [0, 2]]])
+    pairs = pairs[(reflex[pairs] >= 0).any(axis=1)]
+    T = trim_caps(V) * rng.uniform(0, 1, (len(V), 4)) * (rng.uniform(size=(len(V), 4)) < 0.6)
+    depth = body_depths_trimmed(V, T, pairs[:, 0], pairs[:, 1])
+    P = trimmed_points(V, T)
+    ref = np.array(
+        [
+            max(
+                _hull_depth(x, y)
+                for x in _pieces(P[a], reflex[a])
+                for y in _pieces(P[b], reflex[b])
+            )
+            for a, b in pairs
+        ]
+    )
+    over = (depth > 1e-9) | (ref > 1e-9)
+    assert over.sum() >= 10 and (~over).sum() >= 10
+    np.testing.assert_allclose(depth[over], ref[over], atol=1e-9)
+    assert np.all(depth[~over] <= 1e-9) and np.all(ref[~over] <= 1e-9)
+    checked = [*np.flatnonzero(depth > 2e-3)[:3], *np.flatnonzero(depth < -2e-3)[:3]]
+    assert len(checked) == 6
+    for i in checked:
+        a, b = pairs[i]
+        common = _common_m3(make_solid(V[a], "A", T[a]), make_solid(V[b], "B", T[b]))
+        assert (common > 1e-9) == (depth[i] > 0), (a, b, depth[i], common)
