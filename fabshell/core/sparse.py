@@ -27,6 +27,15 @@ import scipy.sparse.linalg as spla
 # features and bevels of large, scattered sets across the shell (c2-3072's
 # second round, 303 merges: ~100 per column, QDLDL 100-280 ms, CHOLMOD 45 ms).
 SUPERNODAL_FILL_PER_COLUMN = 50.0
+# A matrix with more unknowns than this goes to CHOLMOD from its first
+# factorisation, without QDLDL's factorisation to show the fill: on large
+# shells that one factorisation is where the fill costs most (the 49,152-face
+# vault's third round, 309,267 unknowns, 204 nonzeros per column of the
+# factor: CHOLMOD's analysis and factorisation 2.3 + 4.7 s, QDLDL's minutes;
+# the fourth round's was one least-squares step of 534 s past its budget).
+# Where the fill is light CHOLMOD costs about as much (the vault's orbits'
+# repair, 640,257 unknowns, 38 per column: 0.5 + 2.3 s against QDLDL's 3.8 s).
+SUPERNODAL_MIN_UNKNOWNS = 50_000
 _UNSET = object()
 _CHOLMOD = _UNSET
 
@@ -168,7 +177,9 @@ class PatternLDL:
     :data:`SUPERNODAL_FILL_PER_COLUMN` nonzeros per column and scikit-sparse
     is installed, the rest of the sequence is factorised with CHOLMOD's
     supernodal Cholesky instead (one analysis per pattern): the same
-    solutions to round-off, 2-6 times faster on such factors.
+    solutions to round-off, 2-6 times faster on such factors.  A matrix of
+    more than :data:`SUPERNODAL_MIN_UNKNOWNS` unknowns goes to CHOLMOD from
+    the first.
     """
 
     def __init__(self, supernodal: bool = True):
@@ -215,7 +226,9 @@ class PatternLDL:
             data[self._diag_pos] = diagonal
         upper = sp.csc_matrix((data, self._rows, self._indptr), shape=(n, n))
         self.factorizations += 1
-        if self._heavy:
+        large = self._solver is None and self._cholmod is not None and n > SUPERNODAL_MIN_UNKNOWNS
+        if self._heavy or large:
+            self._heavy = True
             self._factor_supernodal(upper)
             return self
         if self._solver is None:

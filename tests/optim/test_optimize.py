@@ -641,3 +641,29 @@ def _factor_twice_with_cholmod(A) -> None:
     ldl.factor(A)
     b = np.ones(A.shape[0])
     assert ldl.backend == "cholmod" and np.allclose(A @ ldl.solve(b), b)
+
+
+def test_pattern_ldl_sends_a_large_matrix_to_cholmod_from_its_first_factor(rng):
+    """A matrix of more than SUPERNODAL_MIN_UNKNOWNS unknowns is factorised by CHOLMOD
+    from the first (QDLDL's factorisation to show the fill took minutes on the
+    49,152-face vault's batches), and solves as QDLDL does; a smaller one starts
+    with QDLDL."""
+    import scipy.sparse as sp
+
+    from fabshell.core.sparse import SUPERNODAL_MIN_UNKNOWNS, PatternLDL
+
+    side = int(np.sqrt(SUPERNODAL_MIN_UNKNOWNS)) + 2
+    line = sp.diags([-1.0, 2.0, -1.0], [-1, 0, 1], shape=(side, side))
+    lap = (sp.kronsum(line, line) + 1e-2 * sp.identity(side * side)).tocsc()
+    assert lap.shape[0] > SUPERNODAL_MIN_UNKNOWNS
+    b = rng.normal(size=lap.shape[0])
+    ldl = PatternLDL()
+    x = ldl.factor(lap).solve(b)
+    assert ldl.backend == "cholmod" and ldl.symbolic == 1
+    assert np.allclose(x, PatternLDL(supernodal=False).factor(lap).solve(b), rtol=1e-9)
+    assert np.linalg.norm(lap @ x - b) <= 1e-9 * np.linalg.norm(b)
+    x2 = ldl.factor(2.0 * lap).solve(b)  # refactorised on the same analysis
+    assert ldl.backend == "cholmod" and ldl.symbolic == 1
+    assert np.allclose(x2, 0.5 * x, rtol=1e-9)
+    small = lap[:1000, :1000].tocsc()
+    assert PatternLDL().factor(small).backend == "qdldl"
