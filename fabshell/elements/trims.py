@@ -151,40 +151,6 @@ def trimmed_side_faces(P: np.ndarray) -> np.ndarray:
     return np.stack([P[:, f] for f in TRIMMED_FACES[2:6]], axis=1)
 
 
-def trimmed_depths(PA: np.ndarray, PB: np.ndarray, chunk: int = 512) -> np.ndarray:
-    """``(m,)``: how deep pairs of convex trimmed elements ``PA``, ``PB`` ``(m, 16, 3)``
-    interpenetrate (m; <= 0: apart), by the separating-axis test: the face
-    normals of either and the cross products of their edge directions (the ring
-    edges and the vertical edges; zero-length ones give no axis)."""
-    from .joints import _axis_overlap
-
-    out = np.empty(len(PA))
-    for s in range(0, len(PA), chunk):
-        A, B = PA[s : s + chunk], PB[s : s + chunk]
-        axes = [_face_normals(A), _face_normals(B)]
-        ea, eb = _edge_vectors(A), _edge_vectors(B)
-        axes.append(cross(ea[:, :, None, :], eb[:, None, :, :]).reshape(len(A), -1, 3))
-        out[s : s + chunk] = _axis_overlap(np.concatenate(axes, axis=1), A, B)
-    return out
-
-
-def _face_normals(P: np.ndarray) -> np.ndarray:
-    """``(m, 10, 3)`` unnormalised normals of the ten faces (Newell; zero where a
-    face has no area)."""
-    out = []
-    for f in TRIMMED_FACES:
-        F = P[:, f]
-        out.append(cross(F, np.roll(F, -1, axis=1)).sum(axis=1))
-    return np.stack(out, axis=1)
-
-
-def _edge_vectors(P: np.ndarray) -> np.ndarray:
-    """``(m, 12, 3)``: the bottom ring's 8 edges (the top ring's are parallel) and the
-    4 vertical edges of the corners' ``a`` points."""
-    ring = P[:, :8]
-    return np.concatenate([np.roll(ring, -1, axis=1) - ring, P[:, 8:16:2] - P[:, 0:8:2]], axis=1)
-
-
 def trim_caps(V: np.ndarray) -> np.ndarray:
     """``(N, 4)``: the largest trim at each corner of elements ``V (N, 8, 3)``, m:
     :data:`TRIM_MAX_FRACTION` of the shortest of its two edges (top or bottom),
@@ -378,7 +344,7 @@ def _piece_features() -> dict[int, tuple[list[np.ndarray], np.ndarray, np.ndarra
     Every face of a trimmed element is planar (its bottom is a best-fit plane,
     its top parallel, its sides and chamfers planes), and each top edge is
     parallel to the bottom edge below it, so a convex element needs its ten faces
-    and twelve edges (as :func:`trimmed_depths`).  A dart's piece adds the cut
+    and twelve edges.  A dart's piece adds the cut
     along its diagonal, between two vertical lines that are in general skew:
     that face is given by the four triangles of both its splits, its top edge
     and both its diagonals, whichever way the hull would triangulate it."""
@@ -426,10 +392,10 @@ def _hull_depths(A: np.ndarray, B: np.ndarray, chunk: int = 256) -> np.ndarray:
     return out
 
 
-def _dart_depths(P: np.ndarray, reflex: np.ndarray, ia: np.ndarray, ib: np.ndarray):
-    """``(m,)``: the depths of pairs ``ia, ib`` of trimmed elements ``P (N, 16, 3)`` of
-    which at least one is a dart (``reflex (N,)`` its reflex corner, -1 none):
-    piece by piece (:func:`_pieces`), the deepest two pieces' depth."""
+def _piece_depths(P: np.ndarray, reflex: np.ndarray, ia: np.ndarray, ib: np.ndarray):
+    """``(m,)``: the depths of pairs ``ia, ib`` of trimmed elements ``P (N, 16, 3)``
+    (``reflex (N,)`` each one's reflex corner, -1 none): piece by piece
+    (:func:`_pieces`), the deepest two pieces' depth; a convex element is one piece."""
 
     def pieces(el) -> list[np.ndarray]:
         """Each element's pieces, ``(m, 10 or 16, 3)`` each: one if none is a dart."""
@@ -442,31 +408,26 @@ def _dart_depths(P: np.ndarray, reflex: np.ndarray, ia: np.ndarray, ib: np.ndarr
 
     out = np.full(len(ia), -np.inf)
     dart_a, dart_b = reflex[ia] >= 0, reflex[ib] >= 0
-    for rows in (dart_a & dart_b, dart_a & ~dart_b, ~dart_a & dart_b):
-        rows = np.flatnonzero(rows)
-        for A in pieces(ia[rows]) if rows.size else []:
-            for B in pieces(ib[rows]):
-                out[rows] = np.maximum(out[rows], _hull_depths(A, B))
+    for a_dart in (False, True):
+        for b_dart in (False, True):
+            rows = np.flatnonzero((dart_a == a_dart) & (dart_b == b_dart))
+            if not rows.size:
+                continue
+            for A in pieces(ia[rows]):
+                for B in pieces(ib[rows]):
+                    out[rows] = np.maximum(out[rows], _hull_depths(A, B))
     return out
 
 
 def body_depths_trimmed(V: np.ndarray, trims_m: np.ndarray, ia, ib) -> np.ndarray:
     """``(m,)``: how deep elements ``V[ia]``, ``V[ib]`` interpenetrate with their corner
-    trims ``trims_m (N, 4)`` (m; <= 0: apart).  Convex pairs by the separating-axis
-    test of the trimmed prisms (:func:`trimmed_depths`); a pair with a dart piece
-    by piece (:func:`_dart_depths`), the deepest pieces' depth."""
+    trims ``trims_m (N, 4)`` (m; <= 0: apart), by the separating-axis test of the
+    trimmed prisms; a pair with a dart piece by piece (:func:`_piece_depths`), the
+    deepest pieces' depth."""
     from .joints import reflex_corners
 
     ia, ib = np.asarray(ia, np.int64), np.asarray(ib, np.int64)
-    P = trimmed_points(V, trims_m)
-    reflex = reflex_corners(V)
-    out = np.empty(len(ia))
-    convex = (reflex[ia] < 0) & (reflex[ib] < 0)
-    if convex.any():
-        out[convex] = trimmed_depths(P[ia[convex]], P[ib[convex]])
-    if not convex.all():
-        out[~convex] = _dart_depths(P, reflex, ia[~convex], ib[~convex])
-    return out
+    return _piece_depths(trimmed_points(V, trims_m), reflex_corners(V), ia, ib)
 
 
 def solid_faces(V: np.ndarray, trims_m=None) -> tuple[np.ndarray, list[np.ndarray]]:
