@@ -1,7 +1,7 @@
 """The package's folders are its layers (docs/architecture.md): every import of a
 fabshell module, at module level or inside a function, goes to its own folder
 or to a layer below; OpenCascade and build123d are imported only in ``cad/``,
-nlopt only in ``optim/nlopt_phase.py``."""
+nlopt only in the two optimizer modules that run it."""
 
 from __future__ import annotations
 
@@ -83,7 +83,7 @@ def test_every_import_goes_down_the_layers_or_stays_in_its_folder():
     assert not wrong, "imports against the layers:\n" + "\n".join(wrong)
 
 
-def test_only_cad_imports_opencascade_and_only_nlopt_phase_imports_nlopt():
+def test_only_cad_imports_opencascade_and_only_two_optimizer_modules_import_nlopt():
     wrong = []
     for path in _modules():
         rel = path.relative_to(PACKAGE)
@@ -93,6 +93,7 @@ def test_only_cad_imports_opencascade_and_only_nlopt_phase_imports_nlopt():
                 wrong.append(f"{rel}:{line} imports {mod}")
             if top == "nlopt" and rel.as_posix() not in (
                 "optim/nlopt_phase.py",
+                "optim/bearing.py",
                 "bench/optimizer.py",
             ):
                 wrong.append(f"{rel}:{line} imports {mod}")

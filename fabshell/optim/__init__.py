@@ -13,9 +13,11 @@ Layout, each module one job:
   seen by least squares through :mod:`~fabshell.optim.rows` and by nlopt
   through :mod:`~fabshell.optim.smooth`;
 * :mod:`~fabshell.optim.lsq`: the sparse Levenberg-Marquardt;
-* :mod:`~fabshell.optim.nlopt_phase`: the one module that imports nlopt;
+* :mod:`~fabshell.optim.nlopt_phase`: nlopt after the least squares;
 * :mod:`~fabshell.optim.solve`: ``optimize``, the two phases in order;
-* :mod:`~fabshell.optim.bevels`: the bevels of the molds (a minimax LP).
+* :mod:`~fabshell.optim.bevels`: the bevels of the molds (a minimax LP);
+* :mod:`~fabshell.optim.bearing`: bevels turned where the joints bear short
+  (nlopt's SLSQP, the facing tolerance a constraint).
 """
 
 from .bevels import minimax_bevels

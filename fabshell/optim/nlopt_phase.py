@@ -1,4 +1,4 @@
-"""The one module that imports nlopt: the constrained phase of :func:`fabshell.optim.solve.optimize`.
+"""nlopt after the least squares: the constrained phase of :func:`fabshell.optim.solve.optimize`.
 
 Minimises ``F_t`` under the aggregated constraints (:mod:`fabshell.optim.smooth`)
 with the algorithm of ``OptimizeOptions.algorithm`` (MMA by default), each

@@ -176,6 +176,14 @@ class Attempts:
             if m_lp is not None and ShellEvaluator.keeps(m_lp, res.worst):
                 metrics, bevels, ok = m_lp, b_lp, True
                 note += " (minimax bevels)"
+            else:  # the bearing all they miss: turn the bevels for it (bearing_rescue)
+                for m_s, b_s in ((m_lp, b_lp), (metrics, bevels)):
+                    if m_s is not None and m_s.failing() == ["joints_bearing"]:
+                        m_b, b_b = self.evaluator.bearing_rescue(res.vertices, a, b_s, vertex_part)
+                        if m_b is not None and ShellEvaluator.keeps(m_b, res.worst):
+                            metrics, bevels, ok = m_b, b_b, True
+                            note += " (bearing bevels)"
+                        break
         V = self.evaluator.elements(res.vertices, a, bevels) if ok else None
         stuck = self.evaluator.untrimmable(res.vertices, a, bevels, st, V) if ok else 0
         # elements meeting at a node that no corner trim parts: the package would

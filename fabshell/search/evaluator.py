@@ -256,6 +256,70 @@ class ShellEvaluator:
         m_lp, _ = self.measure(x, a, b_lp, vertex_part=vertex_part)
         return m_lp, b_lp
 
+    def start_bevels(
+        self, prob: CongruenceProblem, x: np.ndarray, a: Assignment, bisectors: np.ndarray
+    ) -> np.ndarray:
+        """The bevels the exact orbits ``a`` of ``x`` start the search with: the
+        ``bisectors`` (facing 0), unless they fold a solid or miss only facing and
+        the joints (:meth:`bevels_may_rescue`: a short edge between inward-leaning
+        sides folds a top; or they meet facing but not the bearing); then the
+        minimax bevels if they fold none or meet every tolerance, and where the
+        bearing is still short, :meth:`bearing_rescue`'s if they meet every one."""
+        if self.mode is not BevelMode.MOLD:
+            return bisectors
+        bevels = bisectors
+        m, _ = self.measure(x, a, bevels)
+        if not (m.folded_solids or self.bevels_may_rescue(m, {})):
+            return bevels
+        b_lp, _ = minimax_bevels(prob, x, self.params.thickness_m)
+        if b_lp is not None:
+            m_lp, _ = self.measure(x, a, b_lp)
+            if m.folded_solids or m_lp.feasible:
+                bevels, m = b_lp, m_lp
+        if "joints_bearing" in m.failing() and self.bevels_may_rescue(m, {}):
+            m_b, b_b = self.bearing_rescue(x, a, bevels)
+            if m_b is not None and m_b.feasible:
+                bevels = b_b
+        return bevels
+
+    def bearing_rescue(
+        self,
+        x: np.ndarray,
+        a: Assignment,
+        slot_bevels: np.ndarray,
+        vertex_part: tuple | None = None,
+    ) -> tuple[Metrics | None, np.ndarray | None]:
+        """Metrics of ``x`` with the bevels nearest ``slot_bevels`` under which every
+        contact bears on at least the bearing tolerance (plus
+        :data:`~fabshell.optim.bearing.BEARING_MARGIN`) within the facing tolerance,
+        and those bevels (:func:`fabshell.optim.bearing.bearing_bevels`); ``(None,
+        None)`` when no contact is short, or none could be raised.  For results the
+        minimax bevels do not rescue either: the LP minimises the facing and keeps
+        nearest the bisectors, which on a short edge leave its side faces' corners
+        fanned apart (c2-12288's orbits: 0.487 with both, 0.55 with these, facing
+        0.005 rad).  ``vertex_part``: as for :meth:`measure`."""
+        from ..elements.metrics import contacts
+        from ..optim.bearing import bearing_bevels
+
+        tol = self.params.tolerances
+        if self.mode is not BevelMode.MOLD or tol.bearing_min is None or tol.facing_rad is None:
+            return None, None
+        b = bearing_bevels(
+            x[self.mesh.faces],
+            a.labels,
+            a.side_slot(),
+            slot_bevels,
+            contacts(self.mesh),
+            self.mesh.face_neighbors,
+            self.params.thickness_m,
+            tol.bearing_min,
+            tol.facing_rad,
+        )
+        if b is None:
+            return None, None
+        m, _ = self.measure(x, a, b, vertex_part=vertex_part)
+        return m, b
+
     def elements(self, x: np.ndarray, a: Assignment, slot_bevels: np.ndarray) -> np.ndarray:
         """``(N, 8, 3)``: the element solids' corners of ``x`` with ``slot_bevels``."""
         mesh = self.mesh.with_vertices(x)

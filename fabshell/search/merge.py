@@ -27,11 +27,7 @@ from ..core.mesh import QuadMesh
 from ..core.progress import call, with_budget
 from ..elements.metrics import Metrics, VertexMetrics
 from ..errors import InputError, format_ids
-from ..optim import (
-    CongruenceProblem,
-    OptimizeOptions,
-    minimax_bevels,
-)
+from ..optim import CongruenceProblem, OptimizeOptions
 from ..params import BevelMode, RunParameters
 from ..shape.surface import DesignSurface
 from ..shape.symmetry import Symmetry
@@ -211,17 +207,8 @@ class MergeSearch(CandidateOrder, Attempts, Streams, FinalPass, Paths, Conclusio
         st0 = SearchState(lab, perm, self.mesh.vertices.copy(), np.zeros((n, 4)))
         prob = self.problem(a, st0, lab)
         z = prob.initial_z()
-        bevels = prob.slot_bevels(z).copy()  # the bisectors: facing 0 on exact orbits
-        if self.mode is BevelMode.MOLD:
-            m0, _ = self.evaluator.measure(self.mesh.vertices, a, bevels)
-            # a short edge between inward-leaning sides folds a top; or the
-            # bisectors meet facing but not the bearing (see bevels_may_rescue)
-            if m0.folded_solids or self.evaluator.bevels_may_rescue(m0, {}):
-                b_lp, _ = minimax_bevels(prob, self.mesh.vertices, self.params.thickness_m)
-                if b_lp is not None:
-                    m_lp, _ = self.evaluator.measure(self.mesh.vertices, a, b_lp)
-                    if m0.folded_solids or m_lp.feasible:
-                        bevels = b_lp
+        bisectors = prob.slot_bevels(z).copy()  # facing 0 on exact orbits
+        bevels = self.evaluator.start_bevels(prob, self.mesh.vertices, a, bisectors)
         return SearchState(lab, perm, self.mesh.vertices.copy(), bevels)
 
     def run(

@@ -1,0 +1,189 @@
+"""Bevels that raise the joints' bearing where it is short (mold bevels; no vertex moves).
+
+A side face of an element is the trapezoid its side plane cuts between the
+element's bottom and top planes and its two neighbouring side planes.  Two
+neighbours that face each other share (within the facing tolerance) the plane
+through their common bottom edge, but each face's lateral edges are where
+that plane meets its own element's next side planes: on a short edge those
+two pairs of lines fan apart, and one face's trapezoid reaches past the
+other's.  c2-12288's orbits (a 23 mm edge under a 100 mm thickness) bear on
+0.487 of such a face with the bisector bevels and the minimax bevels alike
+(facing 5e-10 rad), where the facing tolerance of 0.035 rad leaves the planes
+room to turn.
+
+:func:`bearing_bevels` turns them: over the slots of the sets around the short
+contacts, the bevels nearest the start (least squares, radians) under which
+every contact those slots touch bears on at least the tolerance plus
+:data:`BEARING_MARGIN` where it was short and on no less than it did (or than
+that) elsewhere, each such contact's signed angle between its two side
+planes within :data:`FACING_SHARE` of twice the facing tolerance (the facing
+deviation is half that angle), by nlopt's SLSQP with forward-difference
+gradients evaluated in one batch of solids.  The result is a proposal: the
+caller measures it like any other bevels.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..core.geometry import cross
+from ..elements.hexahedra import build_elements, side_normals
+from ..elements.joints import face_joints, side_faces
+
+#: where the search stops raising the bearing: this much above the tolerance,
+#: so that the setbacks of the package (a few millimetres) do not take it back
+BEARING_MARGIN = 0.05
+#: the facing constraint is held this far inside the tolerance
+FACING_SHARE = 0.95
+
+
+def bearing_bevels(
+    face_points: np.ndarray,
+    labels: np.ndarray,
+    side_slot: np.ndarray,
+    slot_bevels: np.ndarray,
+    pairs: np.ndarray,
+    face_neighbors: np.ndarray,
+    thickness_m: float,
+    tol_bearing: float,
+    tol_facing_rad: float,
+    reach_rad: float = 0.15,
+    max_eval: int = 60,
+) -> np.ndarray | None:
+    """Slot bevels ``(k, 4)`` with every contact's bearing fraction raised to at
+    least ``tol_bearing + BEARING_MARGIN`` where the facing tolerance allows it,
+    or ``None`` when no contact is short or the bearing could not be raised.
+
+    ``face_points (N, 4, 3)``, ``labels (N,)``, ``side_slot (N, 4)``
+    (:meth:`~fabshell.core.assignment.Assignment.side_slot`), ``slot_bevels (k, 4)``
+    radians, ``pairs (c, 4)`` the contacts ``(face a, side a, face b, side b)``,
+    ``face_neighbors (N, 4)`` (-1: none).  Moved: the four slots of every set
+    with a face in a short contact or next to one (each within ``reach_rad`` of
+    its start and within the LP's +-1 rad); held: every other slot.
+
+    ``min |beta - beta_0|^2`` subject to ``bearing_c(beta) >= need_c`` (the
+    target where ``c`` is short, else the smaller of its start and the target)
+    and ``|theta_c(beta)| <= max(2 FACING_SHARE tol_facing_rad, |theta_c(beta_0)|)``
+    for every contact ``c`` with a face in a moved set, ``theta_c`` the signed
+    angle from side face A's outward normal to the reverse of B's, about their
+    common edge.
+    """
+    import nlopt
+
+    face_points = np.asarray(face_points, float)
+    fb0 = slot_bevels[labels[:, None], side_slot]
+    bear0, _ = _contact_figures(face_points, fb0[None], pairs, thickness_m)
+    target = tol_bearing + BEARING_MARGIN
+    short = np.flatnonzero(bear0[0] < tol_bearing)
+    if not short.size:
+        return None
+    faces = np.unique(pairs[short][:, [0, 2]])
+    ring = np.unique(np.r_[faces, face_neighbors[faces].ravel()])
+    sets = np.unique(labels[ring[ring >= 0]])
+    moved = np.isin(labels, sets)
+    # the contacts a moved slot changes, and the faces they need
+    C = np.flatnonzero(moved[pairs[:, 0]] | moved[pairs[:, 2]])
+    F, local = np.unique(pairs[C][:, [0, 2]], return_inverse=True)
+    local = local.reshape(-1, 2)
+    cp = np.stack([local[:, 0], pairs[C, 1], local[:, 1], pairs[C, 3]], axis=1)
+    # variable index of each (face, side) of F, -1 where held
+    var_of_set = np.full(slot_bevels.shape[0], -1)
+    var_of_set[sets] = np.arange(len(sets))
+    v = var_of_set[labels[F]]
+    idx = np.where(v[:, None] >= 0, 4 * v[:, None] + side_slot[F], -1)
+    z0 = slot_bevels[sets].ravel().astype(float)
+    n = z0.size
+    P = face_points[F]
+    base = fb0[F]
+    limit = 2.0 * FACING_SHARE * tol_facing_rad  # (c,) once the start is known
+    h = 1e-6
+
+    def figures(Z):  # (m, n) -> bearing (m, c), angle (m, c)
+        fb = np.where(idx >= 0, Z[:, np.maximum(idx, 0)], base)  # (m, |F|, 4)
+        return _contact_figures(P, fb, cp, thickness_m)
+
+    need = None  # set once the start is known
+    cache = {}
+    best = [np.inf, None]  # the nearest point that meets every constraint
+
+    def evaluate(z):
+        key = z.tobytes()
+        if key not in cache:
+            cache.clear()
+            Z = np.vstack([z, z + h * np.eye(n)])
+            b, th = figures(Z)
+            cache[key] = (b[0], th[0], (b[1:] - b[0]) / h, (th[1:] - th[0]) / h)
+            d = float((z - z0) @ (z - z0))
+            if (
+                need is not None
+                and d < best[0]
+                and np.all(b[0] >= need - 1e-9)
+                and np.all(np.abs(th[0]) <= limit + 1e-9)
+            ):
+                best[:] = [d, z.copy()]
+        return cache[key]
+
+    b_start, th_start = evaluate(z0)[:2]
+    # the short contacts must reach the target; no other may fall below its start
+    # (or the target, where it starts above it)
+    need = np.where(b_start < tol_bearing, target, np.minimum(b_start, target))
+    # a contact that starts nearer its facing tolerance than the share may stay
+    limit = np.maximum(limit, np.abs(th_start))
+
+    def constraints(result, z, grad):
+        b, th, db, dth = evaluate(z)
+        c = len(b)
+        result[:c] = need - b
+        result[c : 2 * c] = th - limit
+        result[2 * c :] = -th - limit
+        if grad.size:
+            grad[:c] = -db.T
+            grad[c : 2 * c] = dth.T
+            grad[2 * c :] = -dth.T
+
+    def objective(z, grad):  # the nearest bevels: the facing turned no more than needed
+        d = z - z0
+        if grad.size:
+            grad[:] = 2.0 * d
+        return float(d @ d)
+
+    opt = nlopt.opt(nlopt.LD_SLSQP, n)
+    opt.set_min_objective(objective)
+    opt.add_inequality_mconstraint(constraints, np.full(3 * len(C), 1e-9))
+    opt.set_lower_bounds(np.maximum(z0 - reach_rad, -1.0))
+    opt.set_upper_bounds(np.minimum(z0 + reach_rad, 1.0))
+    opt.set_maxeval(max_eval)
+    opt.set_xtol_abs(1e-7)
+    try:
+        opt.optimize(z0)
+    except (nlopt.RoundoffLimited, RuntimeError):  # the best point seen is kept all the same
+        pass
+    if best[1] is None:
+        return None
+    out = np.array(slot_bevels, float)
+    out[sets] = best[1].reshape(-1, 4)
+    return out
+
+
+def _contact_figures(
+    face_points: np.ndarray, face_bevels: np.ndarray, pairs: np.ndarray, thickness_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per batch member and contact: the smaller bearing fraction ``(m, c)`` and the
+    signed angle ``(m, c)`` (radians) between the contact's side planes, of the
+    elements of ``face_points (N, 4, 3)`` with ``face_bevels (m, N, 4)``."""
+    m, N = face_bevels.shape[:2]
+    P = np.broadcast_to(face_points, (m, *face_points.shape)).reshape(-1, 4, 3)
+    el = build_elements(P, thickness_m, face_bevels.reshape(-1, 4))
+    off = (np.arange(m) * N)[:, None]
+    fa = (pairs[:, 0] + off).ravel()
+    fb = (pairs[:, 2] + off).ravel()
+    ja = np.tile(pairs[:, 1], m)
+    jb = np.tile(pairs[:, 3], m)
+    S = side_faces(el.vertices)
+    _, _, _, frac_a, frac_b = face_joints(S[fa, ja], S[fb, jb])
+    s = side_normals(el.bottom, el.normal, el.bevels)
+    na, nb = s[fa, ja], -s[fb, jb]
+    e = el.bottom[fa, (ja + 1) % 4] - el.bottom[fa, ja]
+    e /= np.linalg.norm(e, axis=1, keepdims=True)
+    theta = np.arctan2(np.einsum("ij,ij->i", cross(na, nb), e), np.einsum("ij,ij->i", na, nb))
+    return np.minimum(frac_a, frac_b).reshape(m, -1), theta.reshape(m, -1)
