@@ -236,12 +236,16 @@ def binding_tolerance(man: dict) -> str:
     final k, the tolerance the optimizer missed by the most, most often."""
     k = man["k"]
     if not man["feasible"]:
-        failing = ", ".join(
-            f"{n} ({man['metrics'][n]['value']:.4g} > {man['metrics'][n]['tolerance']:g})"
-            if n in man["metrics"]
-            else n
-            for n in man["failing"]
-        )
+
+        def missed(n: str) -> str:
+            m = man["metrics"].get(n)
+            if m is None or m.get("tolerance") is None:
+                return n
+            # a lower bound (the bearing) is missed from below
+            op = ">" if m["value"] > m["tolerance"] else "<"
+            return f"{n} ({m['value']:.4g} {op} {m['tolerance']:g})"
+
+        failing = ", ".join(missed(n) for n in man["failing"])
         return f"none could be met: at the best k found ({k}) these still fail: {failing}"
     fails = Counter()
     tried = 0

@@ -172,6 +172,25 @@ def test_a_run_that_meets_no_tolerance_says_so(tmp_path, capsys):
     assert "kept k from being lower" not in text
 
 
+def test_a_missed_lower_bound_is_named_below_its_tolerance():
+    """The bearing is a lower bound: missed, it is below its tolerance, not above
+    (c2-12288's package: 0.362 of a side face where 0.5 is required)."""
+    from fabshell.io.report import binding_tolerance
+
+    man = {
+        "k": 2618,
+        "feasible": False,
+        "failing": ["facing_deviation_rad", "joints_bearing", "joints_overlap"],
+        "metrics": {
+            "facing_deviation_rad": {"value": 0.04, "tolerance": 0.035, "pass": False},
+            "joints_bearing": {"value": 0.362, "tolerance": 0.5, "pass": False},
+        },
+    }
+    text = binding_tolerance(man)
+    assert "joints_bearing (0.362 < 0.5)" in text
+    assert "facing_deviation_rad (0.04 > 0.035)" in text and text.endswith("joints_overlap")
+
+
 def test_search_curves_of_several_paths_join_only_the_answers_path(c2_48_package, tmp_path):
     """Records of a search with several paths are told apart by their notes ("path N:
     ..." from the second on); the curves' line joins the feasible k of the answer's path
