@@ -18,11 +18,14 @@ every contact those slots touch bears on at least the tolerance plus
 that) elsewhere, each such contact's signed angle between its two side
 planes within :data:`FACING_SHARE` of twice the facing tolerance (the facing
 deviation is half that angle), by nlopt's SLSQP with forward-difference
-gradients evaluated in one batch of solids.  The result is a proposal: the
+gradients: a slot's step rebuilds only the faces of its set and measures
+only their contacts, all steps in one batch of solids.  The result is a proposal: the
 caller measures it like any other bevels.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 
@@ -72,9 +75,10 @@ def bearing_bevels(
 
     face_points = np.asarray(face_points, float)
     fb0 = slot_bevels[labels[:, None], side_slot]
-    bear0, _ = _contact_figures(face_points, fb0[None], pairs, thickness_m)
+    el0 = build_elements(face_points, thickness_m, fb0)
+    bear0, _ = _contact_figures(el0, pairs)
     target = tol_bearing + BEARING_MARGIN
-    short = np.flatnonzero(bear0[0] < tol_bearing)
+    short = np.flatnonzero(bear0 < tol_bearing)
     if not short.size:
         return None
     faces = np.unique(pairs[short][:, [0, 2]])
@@ -93,14 +97,25 @@ def bearing_bevels(
     idx = np.where(v[:, None] >= 0, 4 * v[:, None] + side_slot[F], -1)
     z0 = slot_bevels[sets].ravel().astype(float)
     n = z0.size
-    P = face_points[F]
+    fd = _difference_layout(v, cp, len(sets))
+    P = np.concatenate([face_points[F], face_points[F][fd.faces]])
     base = fb0[F]
     limit = 2.0 * FACING_SHARE * tol_facing_rad  # (c,) once the start is known
     h = 1e-6
+    c = len(C)
 
-    def figures(Z):  # (m, n) -> bearing (m, c), angle (m, c)
-        fb = np.where(idx >= 0, Z[:, np.maximum(idx, 0)], base)  # (m, |F|, 4)
-        return _contact_figures(P, fb, cp, thickness_m)
+    def figures(z):
+        """Bearing and angle ``(c,)`` at ``z``, and their forward differences ``(n, c)``:
+        each variable's step rebuilds only the faces of its set (every member) and
+        measures only their contacts."""
+        fb = np.where(idx >= 0, z[np.maximum(idx, 0)], base)  # (|F|, 4)
+        stepped = fb[fd.faces] + h * (idx[fd.faces] == fd.face_var[:, None])
+        el = build_elements(P, thickness_m, np.concatenate([fb, stepped]))
+        b, th = _contact_figures(el, np.concatenate([cp, fd.pairs]))
+        db, dth = np.zeros((n, c)), np.zeros((n, c))
+        db[fd.pair_var, fd.pair_row] = (b[c:] - b[fd.pair_row]) / h
+        dth[fd.pair_var, fd.pair_row] = (th[c:] - th[fd.pair_row]) / h
+        return b[:c], th[:c], db, dth
 
     need = None  # set once the start is known
     cache = {}
@@ -110,15 +125,13 @@ def bearing_bevels(
         key = z.tobytes()
         if key not in cache:
             cache.clear()
-            Z = np.vstack([z, z + h * np.eye(n)])
-            b, th = figures(Z)
-            cache[key] = (b[0], th[0], (b[1:] - b[0]) / h, (th[1:] - th[0]) / h)
+            cache[key] = b, th, _, _ = figures(z)
             d = float((z - z0) @ (z - z0))
             if (
                 need is not None
                 and d < best[0]
-                and np.all(b[0] >= need - 1e-9)
-                and np.all(np.abs(th[0]) <= limit + 1e-9)
+                and np.all(b >= need - 1e-9)
+                and np.all(np.abs(th) <= limit + 1e-9)
             ):
                 best[:] = [d, z.copy()]
         return cache[key]
@@ -150,13 +163,17 @@ def bearing_bevels(
     opt = nlopt.opt(nlopt.LD_SLSQP, n)
     opt.set_min_objective(objective)
     opt.add_inequality_mconstraint(constraints, np.full(3 * len(C), 1e-9))
-    opt.set_lower_bounds(np.maximum(z0 - reach_rad, -1.0))
-    opt.set_upper_bounds(np.minimum(z0 + reach_rad, 1.0))
+    # within reach of the start and the LP's +-1 rad, but never excluding the start
+    # (the least squares' bevels are not bounded: c2-768 has slots beyond 1 rad)
+    opt.set_lower_bounds(np.minimum(z0, np.maximum(z0 - reach_rad, -1.0)))
+    opt.set_upper_bounds(np.maximum(z0, np.minimum(z0 + reach_rad, 1.0)))
     opt.set_maxeval(max_eval)
     opt.set_xtol_abs(1e-7)
     try:
         opt.optimize(z0)
-    except (nlopt.RoundoffLimited, RuntimeError):  # the best point seen is kept all the same
+    # nlopt 2.11 raises its own runtime_error (not Python's RuntimeError) where SLSQP
+    # fails, e.g. from an infeasible start; the best point seen is kept all the same
+    except (nlopt.RoundoffLimited, RuntimeError, getattr(nlopt, "runtime_error", RuntimeError)):
         pass
     if best[1] is None:
         return None
@@ -165,20 +182,49 @@ def bearing_bevels(
     return out
 
 
-def _contact_figures(
-    face_points: np.ndarray, face_bevels: np.ndarray, pairs: np.ndarray, thickness_m: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Per batch member and contact: the smaller bearing fraction ``(m, c)`` and the
-    signed angle ``(m, c)`` (radians) between the contact's side planes, of the
-    elements of ``face_points (N, 4, 3)`` with ``face_bevels (m, N, 4)``."""
-    m, N = face_bevels.shape[:2]
-    P = np.broadcast_to(face_points, (m, *face_points.shape)).reshape(-1, 4, 3)
-    el = build_elements(P, thickness_m, face_bevels.reshape(-1, 4))
-    off = (np.arange(m) * N)[:, None]
-    fa = (pairs[:, 0] + off).ravel()
-    fb = (pairs[:, 2] + off).ravel()
-    ja = np.tile(pairs[:, 1], m)
-    jb = np.tile(pairs[:, 3], m)
+class _Layout(NamedTuple):
+    """Where each variable's forward-difference step is measured: ``faces (L,)``
+    and ``face_var (L,)``, the faces rebuilt (indices into the held faces) and
+    the variable each copy steps; ``pairs (M, 4)``, their contacts over the
+    faces followed by the copies (a copy ``i`` is element ``|F| + i``);
+    ``pair_row (M,)`` the contact each is and ``pair_var (M,)`` its variable."""
+
+    faces: np.ndarray
+    face_var: np.ndarray
+    pairs: np.ndarray
+    pair_row: np.ndarray
+    pair_var: np.ndarray
+
+
+def _difference_layout(face_set: np.ndarray, cp: np.ndarray, n_sets: int) -> _Layout:
+    """:class:`_Layout` of the faces ``face_set (|F|,)`` (each face's moved set, -1:
+    held) and their contacts ``cp (c, 4)``: a slot's step moves every face of its
+    set, so each of the set's four variables gets a copy of those faces and of
+    the contacts that touch them."""
+    n_faces = len(face_set)
+    faces, face_var, pairs, pair_row, pair_var = [], [], [], [], []
+    start = n_faces
+    for s in range(n_sets):
+        members = np.flatnonzero(face_set == s)
+        copy_of = np.full(n_faces, -1)
+        copy_of[members] = np.arange(len(members))
+        rows = np.flatnonzero((copy_of[cp[:, 0]] >= 0) | (copy_of[cp[:, 2]] >= 0))
+        for j in range(4):
+            a = np.where(copy_of[cp[rows, 0]] >= 0, start + copy_of[cp[rows, 0]], cp[rows, 0])
+            b = np.where(copy_of[cp[rows, 2]] >= 0, start + copy_of[cp[rows, 2]], cp[rows, 2])
+            faces.append(members)
+            face_var.append(np.full(len(members), 4 * s + j))
+            pairs.append(np.stack([a, cp[rows, 1], b, cp[rows, 3]], axis=1))
+            pair_row.append(rows)
+            pair_var.append(np.full(len(rows), 4 * s + j))
+            start += len(members)
+    return _Layout(*(np.concatenate(x) for x in (faces, face_var, pairs, pair_row, pair_var)))
+
+
+def _contact_figures(el, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per contact ``pairs (c, 4)`` of the elements ``el``: the smaller bearing fraction
+    ``(c,)`` and the signed angle ``(c,)`` (radians) between its side planes."""
+    fa, ja, fb, jb = pairs.T
     S = side_faces(el.vertices)
     _, _, _, frac_a, frac_b = face_joints(S[fa, ja], S[fb, jb])
     s = side_normals(el.bottom, el.normal, el.bevels)
@@ -186,4 +232,4 @@ def _contact_figures(
     e = el.bottom[fa, (ja + 1) % 4] - el.bottom[fa, ja]
     e /= np.linalg.norm(e, axis=1, keepdims=True)
     theta = np.arctan2(np.einsum("ij,ij->i", cross(na, nb), e), np.einsum("ij,ij->i", na, nb))
-    return np.minimum(frac_a, frac_b).reshape(m, -1), theta.reshape(m, -1)
+    return np.minimum(frac_a, frac_b), theta

@@ -64,6 +64,7 @@ def nlopt_phase(p: CongruenceProblem, z0: np.ndarray, elapsed: float, progress=N
         status = str(o.last_optimize_result())
     except nlopt.ForcedStop:
         status = "stopped"
-    except (RuntimeError, ValueError) as exc:
+    # nlopt 2.11 raises its own runtime_error, not Python's RuntimeError
+    except (RuntimeError, ValueError, getattr(nlopt, "runtime_error", RuntimeError)) as exc:
         status = f"error {exc.__class__.__name__}"
     return best["z"], best["n"], status

@@ -5,9 +5,15 @@ from __future__ import annotations
 import numpy as np
 from conftest import formfound
 
+from fabshell.elements.hexahedra import build_elements
 from fabshell.elements.joints import side_faces
 from fabshell.elements.metrics import contact_angles, contacts, folded_solids
-from fabshell.optim.bearing import BEARING_MARGIN, bearing_bevels
+from fabshell.optim.bearing import (
+    BEARING_MARGIN,
+    _contact_figures,
+    _difference_layout,
+    bearing_bevels,
+)
 from fabshell.params import RunParameters
 from fabshell.search import MergeSearch
 from fabshell.shape.surface import build_design_surface
@@ -105,6 +111,13 @@ def test_bevels_turned_for_the_bearing_meet_it_within_the_facing_tolerance():
     kw = dict(thickness_m=ev.params.thickness_m, tol_facing_rad=ev.params.tolerances.facing_rad)
     args = (st.x[ev.mesh.faces], a.labels, a.side_slot(), b, pairs, ev.mesh.face_neighbors)
     assert bearing_bevels(*args, tol_bearing=0.8, **kw) is None
+    # a start beyond the LP's +-1 rad (the least squares' bevels are not bounded) is
+    # within the bounds it starts from (nlopt refused lower > upper: a c2-768 search)
+    wide = bisectors.copy()
+    wide[a.labels[pairs[short[0], 0]]] = 1.2
+    args = (st.x[ev.mesh.faces], a.labels, a.side_slot(), wide, pairs, ev.mesh.face_neighbors)
+    out = bearing_bevels(*args, tol_bearing=0.8, **kw)
+    assert out is None or np.isfinite(out).all()
 
 
 def test_a_search_whose_orbits_bear_short_finds_merges_with_the_turned_bevels():
@@ -118,3 +131,49 @@ def test_a_search_whose_orbits_bear_short_finds_merges_with_the_turned_bevels():
     a = ev.assignment(r.state.orbit_label, r.state.orbit_perm)
     m, _ = ev.measure(r.state.x, a, r.state.slot_bevels)
     assert m.feasible and m.joints_bearing.value >= 0.8
+
+
+def test_each_steps_differences_rebuild_only_its_sets_faces_and_match_rebuilding_all():
+    """The forward differences of the bearing and the side planes' angle, one step per
+    slot of a few sets of c2-768's orbits, measured on the copies of the stepped
+    set's faces only, equal those of rebuilding every face."""
+    s = _search("c2-768")
+    ev = s.evaluator
+    st = s.initial_state()
+    a = ev.assignment(st.orbit_label, st.orbit_perm)
+    pairs = contacts(ev.mesh)
+    sets = np.array([3, 17, 40])
+    moved = np.isin(a.labels, sets)
+    C = np.flatnonzero(moved[pairs[:, 0]] | moved[pairs[:, 2]])
+    F, local = np.unique(pairs[C][:, [0, 2]], return_inverse=True)
+    local = local.reshape(-1, 2)
+    cp = np.stack([local[:, 0], pairs[C, 1], local[:, 1], pairs[C, 3]], axis=1)
+    var = np.full(a.k, -1)
+    var[sets] = np.arange(len(sets))
+    face_set = var[a.labels[F]]
+    fd = _difference_layout(face_set, cp, len(sets))
+    assert len(fd.faces) == 4 * np.count_nonzero(face_set >= 0)
+    P = st.x[ev.mesh.faces][F]
+    side = a.side_slot()[F]
+    h, t = 1e-6, ev.params.thickness_m
+
+    def bevels(B):
+        return B[a.labels[F][:, None], side]
+
+    fb = bevels(st.slot_bevels)
+    slot = np.where(face_set[:, None] >= 0, 4 * face_set[:, None] + side, -1)
+    stepped = fb[fd.faces] + h * (slot[fd.faces] == fd.face_var[:, None])
+    el = build_elements(np.concatenate([P, P[fd.faces]]), t, np.concatenate([fb, stepped]))
+    b, th = _contact_figures(el, np.concatenate([cp, fd.pairs]))
+    c = len(cp)
+    for i in range(4 * len(sets)):
+        B = st.slot_bevels.copy()
+        B[sets[i // 4], i % 4] += h
+        b_all, th_all = _contact_figures(build_elements(P, t, bevels(B)), cp)
+        rows = fd.pair_row[fd.pair_var == i]
+        np.testing.assert_array_equal(b[c:][fd.pair_var == i], b_all[rows])
+        np.testing.assert_array_equal(th[c:][fd.pair_var == i], th_all[rows])
+        # the contacts no copy measures are those the step does not change
+        rest = np.setdiff1d(np.arange(c), rows)
+        np.testing.assert_array_equal(b_all[rest], b[:c][rest])
+        np.testing.assert_array_equal(th_all[rest], th[:c][rest])
