@@ -73,6 +73,13 @@ class ShellEvaluator:
         # untrimmable measured of the last attempt it was asked about
         self._last_elements = (None, None)
         self._last_short = (None, 0)  # (x, its contacts short of the bearing set back)
+        self._last_built = (None, None, None, None)  # (x, a, bevels, elements) of measure
+
+    def __getstate__(self) -> dict:
+        """Pickled (to a Dask worker) without the solids :meth:`measure` last built."""
+        state = self.__dict__.copy()
+        state["_last_built"] = (None, None, None, None)
+        return state
 
     def assignment(self, label, orbit_perm) -> Assignment:
         """Face-level assignment from set labels and correspondences of the orbits."""
@@ -116,6 +123,8 @@ class ShellEvaluator:
         ``vertex_part``: the second value of :meth:`measure_vertices` for this ``x``."""
         mesh = self.mesh.with_vertices(x)
         ms = build_molds(mesh, x, a, slot_bevels, self.params.thickness_m, self.mode)
+        # copies: an array changed in place since is not what these solids are of
+        self._last_built = (x.copy(), a, slot_bevels.copy(), ms.elements.vertices)
         d, foot, normals = self.measure_vertices(x)[1] if vertex_part is None else vertex_part
         cen = x[mesh.faces].mean(axis=1)
         if chord:
@@ -321,7 +330,12 @@ class ShellEvaluator:
         return m, b
 
     def elements(self, x: np.ndarray, a: Assignment, slot_bevels: np.ndarray) -> np.ndarray:
-        """``(N, 8, 3)``: the element solids' corners of ``x`` with ``slot_bevels``."""
+        """``(N, 8, 3)``: the element solids' corners of ``x`` with ``slot_bevels``; those
+        :meth:`measure` last built when it was given these arrays (an attempt's
+        node and bearing tests after its measure: 0.2 s at c2-12288)."""
+        bx, ba, bb, V = self._last_built
+        if ba is a and np.array_equal(bx, x) and np.array_equal(bb, slot_bevels):
+            return V
         mesh = self.mesh.with_vertices(x)
         ms = build_molds(mesh, x, a, slot_bevels, self.params.thickness_m, self.mode)
         return ms.elements.vertices

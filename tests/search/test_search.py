@@ -793,3 +793,33 @@ def test_with_an_attempt_budget_no_single_attempt_is_cut_by_a_clock():
     same_answer(search(False, **budget), search(True, **budget))
     timed, cut = search(False, max_seconds=60.0), search(True, max_seconds=60.0)
     assert cut.k > timed.k or len(cut.records) != len(timed.records)
+
+
+def test_the_solids_a_measure_built_are_the_ones_the_attempts_tests_get():
+    """After a measure, the node and bearing tests of an attempt ask for the same
+    solids: they are those the measure built, equal to building them again; other
+    bevels (or the same array changed since) are built anew."""
+    from fabshell.elements.molds import build_molds
+
+    s = _search(1)
+    ev = s.evaluator
+    st = s.initial_state()
+    a = ev.assignment(st.orbit_label, st.orbit_perm)
+
+    def built(b):
+        mesh = ev.mesh.with_vertices(st.x)
+        return build_molds(mesh, st.x, a, b, ev.params.thickness_m, ev.mode).elements.vertices
+
+    bevels = st.slot_bevels.copy()
+    _, ms = ev.measure(st.x, a, bevels)
+    V = ev.elements(st.x, a, bevels)
+    assert ev.elements(st.x, a, bevels) is V  # not built again
+    np.testing.assert_array_equal(V, ms.elements.vertices)
+    np.testing.assert_array_equal(V, built(bevels))
+    bevels[0, 0] += 0.01  # changed in place: not the solids measured
+    V2 = ev.elements(st.x, a, bevels)
+    assert V2 is not V
+    np.testing.assert_array_equal(V2, built(bevels))
+    x = st.x.copy()
+    x[0, 2] += 0.01
+    assert ev.elements(x, a, bevels) is not V2  # other vertices: built anew
