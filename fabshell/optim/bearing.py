@@ -62,7 +62,10 @@ def bearing_bevels(
     radians, ``pairs (c, 4)`` the contacts ``(face a, side a, face b, side b)``,
     ``face_neighbors (N, 4)`` (-1: none).  Moved: the four slots of every set
     with a face in a short contact or next to one (each within ``reach_rad`` of
-    its start and within the LP's +-1 rad); held: every other slot.
+    its start and within the LP's +-1 rad, or its start where that is beyond);
+    held: every other slot.  Returned: the nearest point SLSQP visited that
+    meets every constraint (``None`` if none did) within ``max_eval``
+    evaluations.
 
     ``min |beta - beta_0|^2`` subject to ``bearing_c(beta) >= need_c`` (the
     target where ``c`` is short, else the smaller of its start and the target)
