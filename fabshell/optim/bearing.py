@@ -31,7 +31,7 @@ import numpy as np
 
 from ..core.geometry import cross
 from ..elements.hexahedra import build_elements, side_normals
-from ..elements.joints import face_joints, side_faces
+from ..elements.joints import contact_joints, face_joints, side_faces
 
 #: where the search stops raising the bearing: this much above the tolerance,
 #: so that the setbacks of the package (a few millimetres) do not take it back
@@ -78,10 +78,9 @@ def bearing_bevels(
 
     face_points = np.asarray(face_points, float)
     fb0 = slot_bevels[labels[:, None], side_slot]
-    el0 = build_elements(face_points, thickness_m, fb0)
-    bear0, _ = _contact_figures(el0, pairs)
+    V0 = build_elements(face_points, thickness_m, fb0).vertices
     target = tol_bearing + BEARING_MARGIN
-    short = np.flatnonzero(bear0 < tol_bearing)
+    short = np.flatnonzero(contact_joints(V0, pairs, bodies=False).bearing_min < tol_bearing)
     if not short.size:
         return None
     faces = np.unique(pairs[short][:, [0, 2]])
@@ -103,7 +102,6 @@ def bearing_bevels(
     fd = _difference_layout(v, cp, len(sets))
     P = np.concatenate([face_points[F], face_points[F][fd.faces]])
     base = fb0[F]
-    limit = 2.0 * FACING_SHARE * tol_facing_rad  # (c,) once the start is known
     h = 1e-6
     c = len(C)
 
@@ -120,8 +118,14 @@ def bearing_bevels(
         dth[fd.pair_var, fd.pair_row] = (th[c:] - th[fd.pair_row]) / h
         return b[:c], th[:c], db, dth
 
-    need = None  # set once the start is known
-    cache = {}
+    start = figures(z0)
+    b_start, th_start = start[:2]
+    # the short contacts must reach the target; no other may fall below its start
+    # (or the target, where it starts above it)
+    need = np.where(b_start < tol_bearing, target, np.minimum(b_start, target))
+    # a contact that starts nearer its facing tolerance than the share may stay
+    limit = np.maximum(2.0 * FACING_SHARE * tol_facing_rad, np.abs(th_start))
+    cache = {z0.tobytes(): start}  # the last point's figures (nlopt asks twice)
     best = [np.inf, None]  # the nearest point that meets every constraint
 
     def evaluate(z):
@@ -130,25 +134,12 @@ def bearing_bevels(
             cache.clear()
             cache[key] = b, th, _, _ = figures(z)
             d = float((z - z0) @ (z - z0))
-            if (
-                need is not None
-                and d < best[0]
-                and np.all(b >= need - 1e-9)
-                and np.all(np.abs(th) <= limit + 1e-9)
-            ):
+            if d < best[0] and np.all(b >= need - 1e-9) and np.all(np.abs(th) <= limit + 1e-9):
                 best[:] = [d, z.copy()]
         return cache[key]
 
-    b_start, th_start = evaluate(z0)[:2]
-    # the short contacts must reach the target; no other may fall below its start
-    # (or the target, where it starts above it)
-    need = np.where(b_start < tol_bearing, target, np.minimum(b_start, target))
-    # a contact that starts nearer its facing tolerance than the share may stay
-    limit = np.maximum(limit, np.abs(th_start))
-
     def constraints(result, z, grad):
         b, th, db, dth = evaluate(z)
-        c = len(b)
         result[:c] = need - b
         result[c : 2 * c] = th - limit
         result[2 * c :] = -th - limit
@@ -212,9 +203,10 @@ def _difference_layout(face_set: np.ndarray, cp: np.ndarray, n_sets: int) -> _La
         copy_of = np.full(n_faces, -1)
         copy_of[members] = np.arange(len(members))
         rows = np.flatnonzero((copy_of[cp[:, 0]] >= 0) | (copy_of[cp[:, 2]] >= 0))
+        ca, cb = copy_of[cp[rows, 0]], copy_of[cp[rows, 2]]
         for j in range(4):
-            a = np.where(copy_of[cp[rows, 0]] >= 0, start + copy_of[cp[rows, 0]], cp[rows, 0])
-            b = np.where(copy_of[cp[rows, 2]] >= 0, start + copy_of[cp[rows, 2]], cp[rows, 2])
+            a = np.where(ca >= 0, start + ca, cp[rows, 0])
+            b = np.where(cb >= 0, start + cb, cp[rows, 2])
             faces.append(members)
             face_var.append(np.full(len(members), 4 * s + j))
             pairs.append(np.stack([a, cp[rows, 1], b, cp[rows, 3]], axis=1))
