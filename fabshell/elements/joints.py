@@ -326,20 +326,39 @@ def bearing_set_back(
     from .metrics import contacts
     from .molds import build_molds
 
-    a = assignment
     pairs = contacts(mesh)
+    setbacks = first_setbacks(x[mesh.faces], assignment, pairs, J, joint_m, tol_m, max_mend_m)
+    if setbacks is None:
+        return J.bearing_min
+    ms = build_molds(mesh, x, assignment, slot_bevels, thickness_m, bevel_mode, setbacks)
+    return contact_joints(ms.elements.vertices, pairs, bodies=False).bearing_min
+
+
+def first_setbacks(
+    face_points: np.ndarray,
+    assignment,
+    pairs: np.ndarray,
+    J: Joints,
+    joint_m: float,
+    tol_m: float = 1e-6,
+    max_mend_m: float = 5e-3,
+) -> np.ndarray | None:
+    """``(k, 4)``: the slots' setbacks of :func:`set_back`'s first round for the
+    negative gaps of ``J`` (the contacts ``pairs``' joints of the solids built
+    without setbacks), or None when there is none and no nominal joint
+    (nothing is set back); arguments as for :func:`bearing_set_back`."""
+    a = assignment
     sa, sb = _contact_slots(a, pairs)
     # the nominal joint opens every gap by about joint_m (both side faces set back
     # by half of it), so the first round's deficits are those beyond it
     gap = J.gap_min_m + float(joint_m)
     deficit = np.where(np.isnan(gap), 0.0, np.maximum(0.0, -gap))
     if deficit.max(initial=0.0) <= tol_m and joint_m == 0.0:
-        return J.bearing_min
+        return None
     setbacks = np.full(4 * a.k, 0.5 * float(joint_m))
-    corners = _corner_links(x[mesh.faces], a)
+    corners = _corner_links(face_points, a)
     setbacks = _raised(setbacks, deficit, sa, sb, corners, joint_m, tol_m, max_mend_m)
-    ms = build_molds(mesh, x, a, slot_bevels, thickness_m, bevel_mode, setbacks.reshape(a.k, 4))
-    return contact_joints(ms.elements.vertices, pairs, bodies=False).bearing_min
+    return setbacks.reshape(a.k, 4)
 
 
 def _corner_links(face_points: np.ndarray, a) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -16,8 +16,6 @@ from ..core.geometry import (
     apply_rigid,
     cross,
     diagonal_distance,
-    face_areas,
-    face_orientation,
     kabsch,
 )
 from ..core.mesh import QuadMesh
@@ -406,20 +404,25 @@ def measure_vertices(
 ) -> VertexMetrics:
     """The vertex-only metrics (:class:`VertexMetrics`) of ``mesh``'s geometry;
     arguments as for :func:`measure`."""
-    P = mesh.face_points()
-    turn = corner_turns(P).min(axis=1)
-    ref = np.zeros(len(P)) if reference_turns is None else np.minimum(reference_turns, 0.0)
-    planarity = np.abs(diagonal_distance(P))
-    orient = face_orientation(P, surface_normals_at_centroids)
-    area_ratio = face_areas(P) / reference_areas
+    from .figures import face_figures
+
+    ff = face_figures(
+        mesh.face_points(), surface_normals_at_centroids, reference_areas, reference_turns
+    )
+    return vertex_metrics_of(ff, vertex_distance_m, tolerances)
+
+
+def vertex_metrics_of(ff, vertex_distance_m: np.ndarray, tolerances) -> VertexMetrics:
+    """:class:`VertexMetrics` of the faces' figures ``ff``
+    (:class:`~fabshell.elements.figures.FaceFigures`) and the vertices' distances."""
     return VertexMetrics(
         surface_deviation_m=MetricValue(float(vertex_distance_m.max()), tolerances.surface_m, "m"),
-        planarity_mm=MetricValue(float(planarity.max() * 1e3), tolerances.planar_mm, "mm"),
-        orientation_rad=MetricValue(float(orient.max()), MAX_ORIENTATION_RAD, "rad"),
-        area_ratio_min=float(area_ratio.min()),
-        edge_ratio_min=float(edge_ratios(P).min()),
-        corner_turn_min=float(turn.min()),
-        darts_made=int(np.count_nonzero(turn < ref + MIN_CORNER_TURN)),
+        planarity_mm=MetricValue(float(ff.planarity_m.max() * 1e3), tolerances.planar_mm, "mm"),
+        orientation_rad=MetricValue(float(ff.orientation_rad.max()), MAX_ORIENTATION_RAD, "rad"),
+        area_ratio_min=float(ff.area_ratio.min()),
+        edge_ratio_min=float(ff.edge_ratio.min()),
+        corner_turn_min=float(ff.corner_turn.min()),
+        darts_made=int(np.count_nonzero(ff.dart_made)),
     )
 
 
@@ -457,32 +460,42 @@ def measure(
     (:func:`~fabshell.elements.joints.joints_open`); ``trims_m (N, 4)``: the
     elements' corner trims, which the joints' bearing is measured with.
     """
-    from .joints import contact_joints, joints_open
+    from .figures import contact_figures, element_figures, face_figures
 
     V = element_vertices
-    cluster = assignment.labels
-    k = int(mold_vertices.shape[0])
-    if trims_m is None:
-        vol = volumes(V)
-    else:  # the solids as built, their corners trimmed
-        from .trims import solid_volumes
-
-        vol = solid_volumes(V, trims_m)
-    spread = volume_spread(vol, cluster, k)
-    pts = slice(0, 4) if outline_only else slice(None)
-    _, _, cong = mold_fit(assignment.to_mold_order(V), cluster, mold_vertices, pts)
     pairs = contacts(mesh)
-    ang = contact_angles(V, pairs) if len(pairs) else np.zeros(0)
-    vm = measure_vertices(
-        mesh,
-        vertex_distance_m,
-        surface_normals_at_centroids,
-        reference_areas,
-        tolerances,
-        reference_turns,
+    ef = element_figures(V, assignment, mold_vertices, outline_only, trims_m)
+    cf = contact_figures(V, pairs, trims_m)
+    ff = face_figures(
+        mesh.face_points(), surface_normals_at_centroids, reference_areas, reference_turns
     )
+    vm = vertex_metrics_of(ff, vertex_distance_m, tolerances)
+    return metrics_of(
+        ef, cf, vm, chord_distance_m, assignment, pairs, tolerances, thickness_m, joints_built_m
+    )
+
+
+def metrics_of(
+    ef,
+    cf,
+    vm: VertexMetrics,
+    chord_distance_m: np.ndarray,
+    assignment,
+    pairs: np.ndarray,
+    tolerances,
+    thickness_m: float,
+    joints_built_m: float = 0.0,
+) -> Metrics:
+    """:class:`Metrics` of the elements' and contacts' figures ``ef``, ``cf``
+    (:mod:`fabshell.elements.figures`) and the vertex metrics ``vm``; the other
+    arguments as for :func:`measure`."""
+    from .joints import joints_open
+
     tol = tolerances
-    J = contact_joints(V, pairs, bodies=False, trims_m=trims_m)
+    spread = volume_spread(ef.volume_m3, assignment.labels, assignment.k)
+    cong = ef.congruence_m
+    ang = cf.angle_rad
+    J = cf.joints
     opened = joints_open(J, pairs, assignment, joints_built_m)
     has = ~np.isnan(opened)
     return Metrics(
@@ -504,7 +517,7 @@ def measure(
         darts_made=vm.darts_made,
         per_element_congruence_mm=cong * 1e3,
         per_cluster_volume_spread=spread,
-        folded_solids=int(np.count_nonzero(folded_solids(V))),
+        folded_solids=int(np.count_nonzero(ef.folded)),
         joints_open_mm=MetricValue(
             float(opened[has].max() * 1e3) if has.any() else 0.0, tol.joint_open_mm, "mm"
         ),

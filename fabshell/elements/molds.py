@@ -65,20 +65,26 @@ def face_bevels(
 
 def procrustes_means(P: np.ndarray, labels: np.ndarray, k: int, iterations: int = 8) -> np.ndarray:
     """Mean shape ``(k, p, 3)`` of the point sets ``P (m, p, 3)`` of each label (generalised
-    Procrustes, all labels at once): align every set to its label's mean, average, repeat."""
+    Procrustes, all labels at once): align every set to its label's mean, average, repeat.
+
+    Each label stops when its own mean moves less than 1e-12 m, so its mean depends
+    on its own members alone, in their order: the means of some of the labels
+    are those of all of them (:func:`molds_of_faces` of a subset of the sets)."""
     first = np.zeros(k, np.int64)
     first[labels[::-1]] = np.arange(len(labels))[::-1]
     mean = P[first].copy()
     counts = np.bincount(labels, minlength=k).astype(float)
+    moving = np.ones(k, bool)
     for _ in range(iterations):
         R, t = kabsch(P, mean[labels])
         A = apply_rigid(R, t, P)
         new = np.zeros_like(mean)
         np.add.at(new, labels, A)
         new /= counts[:, None, None]
-        done = np.max(np.abs(new - mean)) < 1e-12
-        mean = new
-        if done:
+        step = np.max(np.abs(new - mean), axis=(1, 2))
+        mean = np.where(moving[:, None, None], new, mean)
+        moving &= step >= 1e-12
+        if not moving.any():
             break
     return mean
 
@@ -99,8 +105,28 @@ def build_molds(
     the same, so the members stay congruent to their mold.
     """
     bevel_mode = BevelMode(bevel_mode)
-    P = x[mesh.faces]
     fb = face_bevels(mesh, a, slot_bevels, bevel_mode, x)
+    return molds_of_faces(
+        x[mesh.faces], fb, a, slot_bevels, thickness_m, bevel_mode, slot_setbacks_m
+    )
+
+
+def molds_of_faces(
+    P: np.ndarray,
+    face_bevels_rad: np.ndarray,
+    a: Assignment,
+    slot_bevels: np.ndarray,
+    thickness_m: float,
+    bevel_mode: BevelMode,
+    slot_setbacks_m: np.ndarray | None = None,
+) -> MoldSet:
+    """:func:`build_molds` of the faces ``P (m, 4, 3)``, with bevels
+    ``face_bevels_rad (m, 4)`` (:func:`face_bevels`), in the sets of ``a`` (over
+    these faces).  Every result of a set depends on its own members alone, so
+    the faces of some of a shell's sets give to the bit what the whole shell
+    gives for them (an attempt's measure builds only the sets it changed)."""
+    bevel_mode = BevelMode(bevel_mode)
+    fb = face_bevels_rad
     elements = build_elements(P, thickness_m, fb)
     k = a.k
     # mean panel per cluster in slot order; flipped members (prism only) are

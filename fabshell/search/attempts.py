@@ -146,7 +146,9 @@ class Attempts:
         if res.returned_within:
             note += " (guarded: its point within the tolerances)"
         bevels = res.bevels
-        vm, vertex_part = self.evaluator.measure_vertices(res.vertices)
+        # a local attempt's measure builds only what it changed (search.delta)
+        start = st if merged and self.evaluator.local and not (thorough or whole) else None
+        vm, vertex_part = self.evaluator.measure_vertices(res.vertices, start)
         if vm.failing():
             # Fails a tolerance on the vertices alone (surface, planarity, or
             # degenerate faces), which no bevel changes: infeasible without

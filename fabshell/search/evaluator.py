@@ -4,23 +4,29 @@ the pipeline's final polish and the benchmarks."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from ..core.assignment import Assignment
 from ..core.geometry import face_areas
 from ..core.mesh import QuadMesh
+from ..elements.figures import contact_figures, element_figures, face_figures
 from ..elements.metrics import (
     Metrics,
     VertexMetrics,
+    contacts,
     corner_turns,
-    measure,
-    measure_vertices,
+    metrics_of,
+    vertex_metrics_of,
 )
 from ..elements.molds import MoldSet, build_molds
 from ..optim import CongruenceProblem, InternalTolerances, OptimizeOptions, minimax_bevels
 from ..params import BevelMode, RunParameters
 from ..shape.surface import DesignSurface
 from ..shape.symmetry import Symmetry
+from . import delta
+from .delta import StateFigures, VertexPart
 from .state import SearchState
 
 
@@ -68,17 +74,21 @@ class ShellEvaluator:
         # depth most trimmed)): the start state last asked about
         self._elements_of = (None, None)
         self._node_topology = None  # (pairs meeting at a vertex, contacts) of the mesh
-        self._bearings_of = (None, 0)  # (state key, its contacts short of the bearing set back)
+        self._bearings_of = (None, None)  # (state key, its delta.SetBack)
         # (x, (elements, node pairs, cuts, assignment, row -> depth)): what
         # untrimmable measured of the last attempt it was asked about
         self._last_elements = (None, None)
-        self._last_short = (None, 0)  # (x, its contacts short of the bearing set back)
-        self._last_built = (None, None, None, None)  # (x, a, bevels, elements) of measure
+        self._last_short = (None, None)  # (x, its delta.SetBack)
+        # (a, StateFigures) of the last measure: the solids and figures it built
+        self._last_built = (None, None)
+        self._reference_of = (None, None)  # (state key, its StateFigures)
+        self._pairs = contacts(mesh)
 
     def __getstate__(self) -> dict:
-        """Pickled (to a Dask worker) without the solids :meth:`measure` last built."""
+        """Pickled (to a Dask worker) without the solids and figures it last built."""
         state = self.__dict__.copy()
-        state["_last_built"] = (None, None, None, None)
+        state["_last_built"] = (None, None)
+        state["_reference_of"] = (None, None)
         return state
 
     def assignment(self, label, orbit_perm) -> Assignment:
@@ -92,22 +102,73 @@ class ShellEvaluator:
         flip = perm[:, 1] == (perm[:, 0] - 1) % 4
         return Assignment(labels[fo], perm, k, flip if flip.any() else None)
 
-    def measure_vertices(self, x: np.ndarray) -> tuple[VertexMetrics, tuple]:
+    def measure_vertices(
+        self, x: np.ndarray, start: SearchState | None = None
+    ) -> tuple[VertexMetrics, VertexPart]:
         """The metrics of ``x (n, 3)`` that no bevel changes (surface deviation,
         planarity, the faces' orientation and area), before any solid is built,
-        and ``(distances, centroid feet, normals)`` for :meth:`measure`."""
-        mesh = self.mesh.with_vertices(x)
+        and what :meth:`measure` and :meth:`measured` take of them.
+
+        ``start``: the state ``x`` was optimized from; then only what moved is
+        measured again (:mod:`fabshell.search.delta`), and :meth:`measured` of
+        the result builds only the sets that changed."""
         self.design.restore_warm_starts({})  # the measure of x alone, whatever came before
-        d = np.zeros(mesh.n_vertices)
+        tol = self.params.tolerances
+        if start is not None:
+            ref = self.reference(start)
+            moved, faces_moved = delta.changed_vertices(ref, x, self.mesh.faces)
+            if faces_moved.mean() <= delta.WHOLE_SHARE:
+                vp = delta.vertex_part_from(
+                    ref,
+                    x,
+                    moved,
+                    faces_moved,
+                    self.mesh.faces,
+                    self.design,
+                    self._surface_vertices,
+                    self.ref_area,
+                    self.ref_turns,
+                )
+                return vertex_metrics_of(vp.faces, vp.distance_m, tol), vp
+        vp = self._whole_vertex_part(x)
+        return vertex_metrics_of(vp.faces, vp.distance_m, tol), vp
+
+    def _whole_vertex_part(self, x: np.ndarray) -> VertexPart:
+        """The :class:`~fabshell.search.delta.VertexPart` of ``x``, every vertex and face."""
+        self.design.restore_warm_starts({})
+        d = np.zeros(self.mesh.n_vertices)
         T = self._surface_vertices
         d[T] = np.linalg.norm(x[T] - self.design.foot_points(x[T], T), axis=1)
-        cen = x[mesh.faces].mean(axis=1)
-        foot, uv = self.design.surface.closest_points(cen)
+        P = x[self.mesh.faces]
+        foot, uv = self.design.surface.closest_points(P.mean(axis=1))
         normals = self.design.surface.normals(uv)
-        vm = measure_vertices(
-            mesh, d, normals, self.ref_area, self.params.tolerances, self.ref_turns
-        )
-        return vm, (d, foot, normals)
+        return VertexPart(d, foot, normals, face_figures(P, normals, self.ref_area, self.ref_turns))
+
+    def reference(self, st: SearchState) -> StateFigures:
+        """The figures of the state ``st`` (its whole shell measured, once per state):
+        what the measures of the attempts from it start from."""
+        key = _key(st)
+        if self._reference_of[0] != key:
+            a = self.assignment(st.orbit_label, st.orbit_perm)
+            vp = self._whole_vertex_part(st.x)
+            mesh = self.mesh.with_vertices(st.x)
+            ms = build_molds(mesh, st.x, a, st.slot_bevels, self.params.thickness_m, self.mode)
+            V = ms.elements.vertices
+            ef = element_figures(V, a, ms.molds, self.mode is BevelMode.EXACT)
+            ref = StateFigures(
+                st.x.copy(),
+                a.labels,
+                a.perm,
+                a.flipped,
+                st.slot_bevels.copy(),
+                V,
+                ms.molds,
+                vp,
+                ef,
+                contact_figures(V, self._pairs),
+            )
+            self._reference_of = (key, ref)
+        return self._reference_of[1]
 
     def measure(
         self,
@@ -115,39 +176,81 @@ class ShellEvaluator:
         a: Assignment,
         slot_bevels: np.ndarray,
         chord: bool = False,
-        vertex_part: tuple | None = None,
+        vertex_part: VertexPart | None = None,
     ) -> tuple[Metrics, MoldSet]:
         """Metrics of a candidate result, on its solids (NumPy distances to the design
-        surface; the final figures are re-measured on the OCCT surface).  The chord
-        deviation has no tolerance and is only computed with ``chord``;
-        ``vertex_part``: the second value of :meth:`measure_vertices` for this ``x``."""
+        surface; the final figures are re-measured on the OCCT surface), and its
+        solids and molds, the whole shell built.  The chord deviation has no
+        tolerance and is only computed with ``chord``; ``vertex_part``: the
+        second value of :meth:`measure_vertices` for this ``x``."""
         mesh = self.mesh.with_vertices(x)
         ms = build_molds(mesh, x, a, slot_bevels, self.params.thickness_m, self.mode)
-        # copies: an array changed in place since is not what these solids are of
-        self._last_built = (x.copy(), a, slot_bevels.copy(), ms.elements.vertices)
-        d, foot, normals = self.measure_vertices(x)[1] if vertex_part is None else vertex_part
-        cen = x[mesh.faces].mean(axis=1)
+        V = ms.elements.vertices
+        vp = self._whole_vertex_part(x) if vertex_part is None else vertex_part
         if chord:
             e = mesh.edges
             mid = 0.5 * (x[e[:, 0]] + x[e[:, 1]])
-            chord_d = np.r_[self.design.surface_distances(mid), np.linalg.norm(cen - foot, axis=1)]
+            cen = x[mesh.faces].mean(axis=1)
+            chord_d = np.r_[
+                self.design.surface_distances(mid), np.linalg.norm(cen - vp.foot, axis=1)
+            ]
         else:
             chord_d = np.full(1, np.nan)
-        m = measure(
-            mesh,
-            ms.elements.vertices,
-            a,
-            ms.molds,
-            d,
-            chord_d,
-            normals,
-            self.ref_area,
-            self.params.tolerances,
-            self.params.thickness_m,
-            outline_only=self.mode is BevelMode.EXACT,
-            reference_turns=self.ref_turns,
+        ef = element_figures(V, a, ms.molds, self.mode is BevelMode.EXACT)
+        cf = contact_figures(V, self._pairs)
+        self._keep_built(x, a, slot_bevels, V, ms.molds, vp, ef, cf)
+        return self._metrics(ef, cf, vp, a, chord_d), ms
+
+    def measured(
+        self,
+        x: np.ndarray,
+        a: Assignment,
+        slot_bevels: np.ndarray,
+        vertex_part: VertexPart | None = None,
+    ) -> Metrics:
+        """:meth:`measure`'s metrics; with the ``vertex_part`` of an attempt from a
+        start state (:meth:`measure_vertices` ``start``), the start state's solids
+        and figures with only the sets the attempt changed built and measured
+        again (the same figures to the bit: :mod:`fabshell.search.delta`)."""
+        vp = vertex_part
+        ref = None if vp is None else vp.reference
+        if ref is not None and self.mode is not BevelMode.EXACT:
+            _, faces_moved = delta.changed_vertices(ref, x, self.mesh.faces)
+            changed, old = delta.changed_sets(ref, faces_moved, a, slot_bevels)
+            if np.mean(changed[a.labels]) <= delta.WHOLE_SHARE:
+                V, molds, ef, cf = delta.solids_from(
+                    ref,
+                    self.mesh,
+                    x,
+                    a,
+                    slot_bevels,
+                    changed,
+                    old,
+                    self.params.thickness_m,
+                    self.mode,
+                    self._pairs,
+                    False,
+                )
+                self._keep_built(x, a, slot_bevels, V, molds, vp, ef, cf)
+                return self._metrics(ef, cf, vp, a, np.full(1, np.nan))
+        return self.measure(x, a, slot_bevels, vertex_part=vp)[0]
+
+    def _keep_built(self, x, a: Assignment, slot_bevels, V, molds, vp, ef, cf) -> None:
+        """What a measure built and measured, for :meth:`elements`, the joint tests
+        and :meth:`carry` (copies: an array changed in place since is not what
+        these solids are of)."""
+        # (not linked to the state it was measured from: no chain of states kept)
+        vp = replace(vp, reference=None)
+        fig = StateFigures(
+            x.copy(), a.labels, a.perm, a.flipped, slot_bevels.copy(), V, molds, vp, ef, cf
         )
-        return m, ms
+        self._last_built = (a, fig)
+
+    def _metrics(self, ef, cf, vp: VertexPart, a: Assignment, chord_d: np.ndarray) -> Metrics:
+        """:func:`~fabshell.elements.metrics.metrics_of` of these figures."""
+        tol = self.params.tolerances
+        vm = vertex_metrics_of(vp.faces, vp.distance_m, tol)
+        return metrics_of(ef, cf, vm, chord_d, a, self._pairs, tol, self.params.thickness_m)
 
     def measure_unfolded(
         self,
@@ -155,7 +258,7 @@ class ShellEvaluator:
         x: np.ndarray,
         a: Assignment,
         slot_bevels: np.ndarray,
-        vertex_part: tuple | None = None,
+        vertex_part: VertexPart | None = None,
     ) -> tuple[Metrics, np.ndarray]:
         """Metrics of ``x`` with ``slot_bevels``, and the bevels to keep.
 
@@ -164,7 +267,7 @@ class ShellEvaluator:
         nearest the bisectors (same facing, fold-guarded) replace them if they fold
         fewer solids.  ``vertex_part``: as for :meth:`measure`.
         """
-        metrics, _ = self.measure(x, a, slot_bevels, vertex_part=vertex_part)
+        metrics = self.measured(x, a, slot_bevels, vertex_part)
         if metrics.folded_solids and self.mode is BevelMode.MOLD:
             m_lp, b_lp = self.minimax_rescue(prob, x, a, vertex_part)
             if m_lp is not None and m_lp.folded_solids < metrics.folded_solids:
@@ -247,7 +350,7 @@ class ShellEvaluator:
         prob: CongruenceProblem,
         x: np.ndarray,
         a: Assignment,
-        vertex_part: tuple | None = None,
+        vertex_part: VertexPart | None = None,
     ) -> tuple[Metrics | None, np.ndarray | None]:
         """Metrics of ``x`` with the bevels that minimise its largest facing deviation,
         and those bevels: the minimax LP (:func:`fabshell.optim.bevels.minimax_bevels`,
@@ -262,7 +365,7 @@ class ShellEvaluator:
         b_lp, _ = minimax_bevels(prob, x, self.params.thickness_m)
         if b_lp is None:
             return None, None
-        m_lp, _ = self.measure(x, a, b_lp, vertex_part=vertex_part)
+        m_lp = self.measured(x, a, b_lp, vertex_part)
         return m_lp, b_lp
 
     def start_bevels(
@@ -296,7 +399,7 @@ class ShellEvaluator:
         x: np.ndarray,
         a: Assignment,
         slot_bevels: np.ndarray,
-        vertex_part: tuple | None = None,
+        vertex_part: VertexPart | None = None,
     ) -> tuple[Metrics | None, np.ndarray | None]:
         """Metrics of ``x`` with the bevels nearest ``slot_bevels`` under which every
         contact bears on at least the bearing tolerance (plus
@@ -326,19 +429,25 @@ class ShellEvaluator:
         )
         if b is None:
             return None, None
-        m, _ = self.measure(x, a, b, vertex_part=vertex_part)
+        m = self.measured(x, a, b, vertex_part)
         return m, b
 
     def elements(self, x: np.ndarray, a: Assignment, slot_bevels: np.ndarray) -> np.ndarray:
         """``(N, 8, 3)``: the element solids' corners of ``x`` with ``slot_bevels``; those
-        :meth:`measure` last built when it was given these arrays (an attempt's
+        the last measure built when it was given these arrays (an attempt's
         node and bearing tests after its measure: 0.2 s at c2-12288)."""
-        bx, ba, bb, V = self._last_built
-        if ba is a and np.array_equal(bx, x) and np.array_equal(bb, slot_bevels):
-            return V
+        return self._built(x, a, slot_bevels)[0]
+
+    def _built(self, x: np.ndarray, a: Assignment, slot_bevels: np.ndarray):
+        """``(elements (N, 8, 3), their contacts' Joints or None)`` of ``x`` with
+        ``slot_bevels``: the last measure's when it was of these arrays, else the
+        solids built (and no joints)."""
+        ba, fig = self._last_built
+        if ba is a and np.array_equal(fig.x, x) and np.array_equal(fig.slot_bevels, slot_bevels):
+            return fig.V, fig.contacts.joints
         mesh = self.mesh.with_vertices(x)
         ms = build_molds(mesh, x, a, slot_bevels, self.params.thickness_m, self.mode)
-        return ms.elements.vertices
+        return ms.elements.vertices, None
 
     def untrimmable(
         self,
@@ -379,12 +488,12 @@ class ShellEvaluator:
         pairs, cuts = self._node_pairs(V)
         near = np.flatnonzero(np.any(V != V0, axis=(1, 2))[pairs].any(axis=1))
         d = depths_most_trimmed(V, pairs, cuts, a.corner_slot(), a.labels, a.k, near)
-        keys = list(map(tuple, pairs[near].tolist()))
-        ask = sorted({rows[p] for p in keys if p in rows and rows[p] not in known})
+        row = rows(pairs[near])  # each near pair's row in the start state's, or -1
+        ask = sorted(set(row[row >= 0].tolist()) - known.keys())
         if ask:
             d0 = depths_most_trimmed(V0, pairs0, cuts0, a0.corner_slot(), a0.labels, a0.k, ask)
             known.update(zip(ask, d0, strict=True))
-        before = np.array([known[rows[p]] if p in rows else -np.inf for p in keys])
+        before = np.array([known[r] if r >= 0 else -np.inf for r in row.tolist()])
         # what the state this attempt becomes if kept starts from (see carry)
         self._last_elements = (x, (V, pairs, cuts, a, dict(zip(near.tolist(), d, strict=True))))
         return max(0, int(np.count_nonzero(d > tol)) - int(np.count_nonzero(before > tol)))
@@ -400,50 +509,85 @@ class ShellEvaluator:
         """How many more contacts of ``x`` than of the state ``st`` the attempt
         started from bear on less than the bearing tolerance once the molds' side
         faces are set back for their negative gaps
-        (:func:`fabshell.elements.joints.bearing_set_back`, the first round of the
+        (:func:`fabshell.elements.joints.first_setbacks`, the first round of the
         package's setbacks): the search's measure has no setbacks, and c2-3072's
         package after 1,000 local attempts, set back up to 2.7 mm, bore on 0.483
         of a face where the search had measured 0.505, so its k and the eight
         states before it failed ``joints_bearing``.  Relative to ``st`` as
-        :meth:`untrimmable` is; whole shell, because a setback is shared by every
-        member of a mold (0.14 s at c2-3072).  ``V``: :meth:`elements` of ``x``."""
-        from ..elements.joints import bearing_set_back, contact_joints
-        from ..elements.metrics import contacts
-
+        :meth:`untrimmable` is.  A setback is shared by every member of a mold,
+        so the whole shell's setbacks are found; with ``local``, only the sets
+        that changed, or whose setbacks did, are built again
+        (:func:`fabshell.search.delta.set_back_from`).  ``V``: :meth:`elements`
+        of ``x``."""
         tol = self.params.tolerances.bearing_min
         if tol is None:
             return 0
-        pairs = contacts(self.mesh)
-
-        def short(x, a, slot_bevels, V):
-            V = self.elements(x, a, slot_bevels) if V is None else V
-            J = contact_joints(V, pairs, bodies=False)
-            b = bearing_set_back(
-                self.mesh.with_vertices(x),
-                x,
-                a,
-                slot_bevels,
-                self.params.thickness_m,
-                self.mode,
-                self.params.joint_mm * 1e-3,
-                J,
-            )
-            return int(np.count_nonzero(b < tol))
-
         key = _key(st)
         if self._bearings_of[0] != key:
             a0 = self.assignment(st.orbit_label, st.orbit_perm)
-            self._bearings_of = (key, short(st.x, a0, st.slot_bevels, None))
-        n = short(x, a, slot_bevels, V)
-        self._last_short = (x, n)
-        return max(0, n - self._bearings_of[1])
+            if self.local:
+                ref = self.reference(st)
+                V0, J0 = ref.V, ref.contacts.joints
+            else:
+                V0, J0 = self._built(st.x, a0, st.slot_bevels)
+            self._bearings_of = (key, self._set_back(st.x, a0, st.slot_bevels, V0, J0))
+        base = self._bearings_of[1]
+        built, J = self._built(x, a, slot_bevels)
+        V = built if V is None else V
+        fig = self._set_back(x, a, slot_bevels, V, J if V is built else None, st, base)
+        self._last_short = (x, fig)
+        n, n0 = (int(np.count_nonzero(f.bearing < tol)) for f in (fig, base))
+        return max(0, n - n0)
+
+    def _set_back(
+        self,
+        x: np.ndarray,
+        a: Assignment,
+        slot_bevels: np.ndarray,
+        V: np.ndarray,
+        J=None,
+        st: SearchState | None = None,
+        base: delta.SetBack | None = None,
+    ) -> delta.SetBack:
+        """:class:`~fabshell.search.delta.SetBack` of ``x``, whose solids are ``V``
+        and their contacts' joints ``J`` (None: measured here); with ``local`` and
+        the start state ``st``'s ``base``, only what changed is built again."""
+        from ..elements.joints import contact_joints, first_setbacks
+
+        if J is None:
+            J = contact_joints(V, self._pairs, bodies=False)
+        joint_m = self.params.joint_mm * 1e-3
+        sb = first_setbacks(x[self.mesh.faces], a, self._pairs, J, joint_m)
+        if sb is None:
+            return delta.SetBack(None, None, J.bearing_min)
+        t = self.params.thickness_m
+        if self.local and st is not None and base is not None:
+            args = (self.mesh, x, a, slot_bevels, sb, t, self.mode, self._pairs)
+            out = delta.set_back_from(self.reference(st), base, *args)
+            if out is not None:
+                return out
+        ms = build_molds(self.mesh.with_vertices(x), x, a, slot_bevels, t, self.mode, sb)
+        Vs = ms.elements.vertices
+        return delta.SetBack(sb, Vs, contact_joints(Vs, self._pairs, bodies=False).bearing_min)
 
     def carry(self, new: SearchState) -> None:
         """The attempt just measured is kept as ``new``: what :meth:`untrimmable` and
         :meth:`short_bearings` computed of its vertices is what they start from when
         an attempt starts from ``new`` (the same vertices, sets and bevels), so the
-        next attempt does not build and measure them again."""
+        next attempt does not build and measure them again; with ``local``, so do
+        the figures its measure built (:meth:`reference`).  They are the figures
+        a measure of ``new`` from scratch gives, to the bit (tests/search/test_delta.py)."""
         key = _key(new)
+        _, fig = self._last_built
+        if (
+            self.local
+            and fig is not None
+            and np.array_equal(fig.x, new.x)
+            and np.array_equal(fig.slot_bevels, new.slot_bevels)
+        ):
+            a = self.assignment(new.orbit_label, new.orbit_perm)
+            if np.array_equal(a.labels, fig.labels) and np.array_equal(a.perm, fig.perm):
+                self._reference_of = (key, fig)
         if self._last_elements[0] is new.x:
             self._elements_of = (key, _start_figures(*self._last_elements[1]))
         if self._last_short[0] is new.x:
@@ -483,7 +627,27 @@ def _key(st: SearchState) -> bytes:
 
 def _start_figures(V, pairs, cuts, a, known: dict) -> tuple:
     """What :meth:`ShellEvaluator.untrimmable` keeps of a start state: its elements,
-    node pairs, cuts and assignment, each pair's row by its two elements, and the
-    depths most trimmed ``known`` so far (row -> m)."""
-    rows = {p: i for i, p in enumerate(map(tuple, pairs.tolist()))}
-    return V, pairs, cuts, a, rows, known
+    node pairs, cuts and assignment, its :class:`_PairRows`, and the depths most
+    trimmed ``known`` so far (row -> m)."""
+    return V, pairs, cuts, a, _PairRows(pairs, len(V)), known
+
+
+class _PairRows:
+    """The rows of pairs of elements among a state's node pairs ``(p, 2)`` of
+    ``n`` elements: called with pairs ``(m, 2)``, each one's row, or -1."""
+
+    def __init__(self, pairs: np.ndarray, n: int):
+        self.n = max(n, 1)
+        code = self._code(pairs)
+        self.order = np.argsort(code, kind="stable")
+        self.sorted_code = code[self.order]
+
+    def _code(self, p: np.ndarray) -> np.ndarray:
+        return p[:, 0].astype(np.int64) * self.n + p[:, 1]
+
+    def __call__(self, p: np.ndarray) -> np.ndarray:
+        c = self._code(p)
+        if not len(self.sorted_code):
+            return np.full(len(c), -1)
+        i = np.minimum(np.searchsorted(self.sorted_code, c), len(self.sorted_code) - 1)
+        return np.where(self.sorted_code[i] == c, self.order[i], -1)

@@ -322,22 +322,28 @@ class CurvePieces:
         self, P: np.ndarray, cid: np.ndarray, start: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
         """Newton on ``|C(t) - p|^2`` from ``start`` for points ``P (m, 3)`` on curves
-        ``cid (m,)``: ``(foot points (m, 3), parameters (m,))``."""
-        lo, hi, closed = self.lo[cid], self.hi[cid], self.closed[cid]
+        ``cid (m,)``: ``(foot points (m, 3), parameters (m,))``.  Each point stops when
+        its own step does, so its answer does not depend on the others asked with it."""
         t = np.asarray(start, float).copy()
+        act = np.arange(len(t))  # points still moving: only those are iterated
         for _ in range(20):
-            c, dc, d2c = self.evaluate(cid, t, 2)
-            r = c - P
+            if not len(act):
+                break
+            ca, ta = cid[act], t[act]
+            lo, hi, closed = self.lo[ca], self.hi[ca], self.closed[ca]
+            c, dc, d2c = self.evaluate(ca, ta, 2)
+            r = c - P[act]
             g = np.einsum("ij,ij->i", r, dc)
             h0 = np.einsum("ij,ij->i", dc, dc)
             h = h0 + np.einsum("ij,ij->i", r, d2c)
             h = np.where(h > 1e-12, h, h0)
             step = -g / h
-            t = np.where(closed, lo + np.mod(t + step - lo, hi - lo), np.clip(t + step, lo, hi))
+            t[act] = np.where(
+                closed, lo + np.mod(ta + step - lo, hi - lo), np.clip(ta + step, lo, hi)
+            )
             # Newton converges quadratically: a step of 1e-10 of the range leaves
             # an error far below it (1e-13 was never reached, round-off)
-            if np.max(np.abs(step) / (hi - lo), initial=0.0) < 1e-10:
-                break
+            act = act[np.abs(step) / (hi - lo) >= 1e-10]
         return self.evaluate(cid, t)[0], t
 
 

@@ -73,7 +73,8 @@ def test_what_the_joint_tests_carry_from_a_kept_attempt_is_what_a_fresh_measure_
     carried = s.evaluator
     assert carried._elements_of[1][5]  # depths of the kept attempt's changed pairs
     fresh = pickle.loads(pickle.dumps(carried))
-    fresh._elements_of, fresh._bearings_of = (None, None), (None, 0)
+    fresh._elements_of, fresh._bearings_of = (None, None), (None, None)
+    fresh._reference_of = (None, None)
     as_sent = pickle.loads(pickle.dumps(new))
     for c in s.candidates(new, set(), 2)[:8]:
         lab, perm = s.merged_state(new, [c])
@@ -91,4 +92,14 @@ def test_what_the_joint_tests_carry_from_a_kept_attempt_is_what_a_fresh_measure_
     common = sorted(set(depths_carried) & set(depths_fresh))
     assert len(common) > 20  # the pairs the candidates asked about, measured both ways
     assert [depths_carried[r] for r in common] == [depths_fresh[r] for r in common]
-    assert carried._bearings_of == fresh._bearings_of
+    (key_c, set_back_c), (key_f, set_back_f) = carried._bearings_of, fresh._bearings_of
+    assert key_c == key_f
+    for name in ("setbacks", "V", "bearing"):
+        np.testing.assert_array_equal(getattr(set_back_c, name), getattr(set_back_f, name))
+    # the figures the kept attempt's measure built are those of measuring it afresh
+    (key_c, ref_c), (key_f, ref_f) = carried._reference_of, fresh._reference_of
+    assert key_c == key_f
+    np.testing.assert_array_equal(ref_c.V, ref_f.V)
+    np.testing.assert_array_equal(ref_c.contacts.angle_rad, ref_f.contacts.angle_rad)
+    np.testing.assert_array_equal(ref_c.elements.congruence_m, ref_f.elements.congruence_m)
+    np.testing.assert_array_equal(ref_c.vertex.distance_m, ref_f.vertex.distance_m)
