@@ -15,7 +15,8 @@ import numpy as np
 from .core.geometry import diagonal_distance
 from .core.mesh import QuadMesh
 from .core.progress import call
-from .elements.metrics import MIN_EDGE_RATIO, vertex_gap_ratios
+from .elements.figures import vertex_gap_ratios
+from .elements.metrics import MIN_EDGE_RATIO
 from .errors import FormError, InputError, format_ids
 from .io.inputs import ShellInput
 from .shape.fairing import FairingResult, fair

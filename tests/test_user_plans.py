@@ -16,7 +16,8 @@ import pytest
 from fabshell.bench.plans import MATRIX, PlanRun, run_plan
 from fabshell.core.hygiene import repair, unify_winding
 from fabshell.core.mesh import QuadMesh, VertexTag
-from fabshell.elements.metrics import MIN_EDGE_RATIO, edge_ratios, vertex_gap_ratios
+from fabshell.elements.figures import edge_ratios, vertex_gap_ratios
+from fabshell.elements.metrics import MIN_EDGE_RATIO
 from fabshell.errors import InputError
 from fabshell.io import plans
 from fabshell.io.inputs import load_case, load_mesh_file

@@ -434,7 +434,7 @@ def solid_faces(V: np.ndarray, trims_m=None) -> tuple[np.ndarray, list[np.ndarra
     """One element ``V (8, 3)`` with its corner trims ``trims_m (4,)`` m (None or
     zeros: none) as its points and outward faces (index arrays): the 8 corners
     and ``HEXA_FACES`` when untrimmed, else :func:`polyhedron`."""
-    from .metrics import HEXA_FACES
+    from .figures import HEXA_FACES
 
     V = np.asarray(V, float)
     if trims_m is None or not np.any(np.asarray(trims_m) > 0):
@@ -444,7 +444,7 @@ def solid_faces(V: np.ndarray, trims_m=None) -> tuple[np.ndarray, list[np.ndarra
 
 def solid_volumes(V: np.ndarray, trims_m=None) -> np.ndarray:
     """``(N,)`` volumes of elements ``V (N, 8, 3)`` with their trims ``(N, 4)`` m, m^3."""
-    from .metrics import volumes
+    from .figures import volumes
 
     if trims_m is None:
         return volumes(V)

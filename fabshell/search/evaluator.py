@@ -11,15 +11,8 @@ import numpy as np
 from ..core.assignment import Assignment
 from ..core.geometry import face_areas
 from ..core.mesh import QuadMesh
-from ..elements.figures import contact_figures, element_figures, face_figures
-from ..elements.metrics import (
-    Metrics,
-    VertexMetrics,
-    contacts,
-    corner_turns,
-    metrics_of,
-    vertex_metrics_of,
-)
+from ..elements.figures import contact_figures, corner_turns, element_figures, face_figures
+from ..elements.metrics import Metrics, VertexMetrics, contacts, metrics_of, vertex_metrics_of
 from ..elements.molds import MoldSet, build_molds
 from ..optim import CongruenceProblem, InternalTolerances, OptimizeOptions, minimax_bevels
 from ..params import BevelMode, RunParameters

@@ -34,7 +34,7 @@ GROUND_TOLERANCE_M = 1e-3
 #: a face whose planar area is below this fraction of its form-found area has shrunk
 #: (reported, not refused: the built-in cases' faces at supported corners shrink to
 #: 31-50 % and make valid elements; a face that collapses to a triangle is refused
-#: on its shape, :func:`fabshell.elements.metrics.vertex_gap_ratios`)
+#: on its shape, :func:`fabshell.elements.figures.vertex_gap_ratios`)
 SHRUNK_AREA_RATIO = 0.5
 
 

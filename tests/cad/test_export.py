@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from fabshell.cli import main
-from fabshell.elements.metrics import volumes
+from fabshell.elements.figures import volumes
 from fabshell.elements.trims import element_volume_m3
 from fabshell.errors import BRepError
 
@@ -34,7 +34,8 @@ def test_solids_the_numpy_checks_accept_and_occt_rejects_make_a_package_infeasib
     from dataclasses import replace
 
     from fabshell.cad.export import rejected_solids
-    from fabshell.elements.metrics import Metrics, MetricValue, folded_solids
+    from fabshell.elements.figures import folded_solids
+    from fabshell.elements.metrics import Metrics, MetricValue
     from fabshell.pipeline import _package_meets
 
     good = box()

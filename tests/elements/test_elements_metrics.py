@@ -7,14 +7,9 @@ from conftest import random_rotation
 from fabshell.core.assignment import Assignment
 from fabshell.core.geometry import best_fit_planes
 from fabshell.core.mesh import QuadMesh
+from fabshell.elements.figures import contact_angles, face_planarity_of_solids, mold_fit, volumes
 from fabshell.elements.hexahedra import build_elements, fold_angles
-from fabshell.elements.metrics import (
-    contact_angles,
-    contacts,
-    face_planarity_of_solids,
-    mold_fit,
-    volumes,
-)
+from fabshell.elements.metrics import contacts
 from fabshell.elements.molds import build_molds
 from fabshell.params import Tolerances
 
@@ -149,8 +144,8 @@ def test_degenerate_faces_are_infeasible():
 def test_folded_solid_is_caught_like_occt_does():
     """Large bevels on a small panel fold the top face: a positive volume, but not a solid."""
     from fabshell.cad.export import make_solid
+    from fabshell.elements.figures import folded_solids, volumes
     from fabshell.elements.hexahedra import build_elements
-    from fabshell.elements.metrics import folded_solids, volumes
     from fabshell.errors import BRepError
 
     bottom = np.array([[[0, 0, 0], [0.3, 0, 0], [0.3, 0.3, 0], [0, 0.3, 0]]], float)
@@ -169,7 +164,7 @@ def test_folded_solids_agree_with_occt_on_random_elements():
     """The NumPy test of folded solids says exactly what OCCT's checker says, on random
     panels (some non-convex, some with short edges) with random bevels up to 1 rad."""
     from fabshell.cad.export import make_solid
-    from fabshell.elements.metrics import folded_solids
+    from fabshell.elements.figures import folded_solids
     from fabshell.errors import BRepError
 
     rng = np.random.default_rng(7)
@@ -196,7 +191,8 @@ def test_elements_numpy_accepts_are_valid_for_occt_near_coincident_vertices():
     and the ones with no corner point at all raise DegenerateElementsError, never a
     bare LinAlgError."""
     from fabshell.cad.export import make_solid
-    from fabshell.elements.metrics import MIN_EDGE_RATIO, edge_ratios, folded_solids
+    from fabshell.elements.figures import edge_ratios, folded_solids
+    from fabshell.elements.metrics import MIN_EDGE_RATIO
     from fabshell.errors import DegenerateElementsError
 
     rng = np.random.default_rng(11)
@@ -227,7 +223,8 @@ def test_a_face_made_a_dart_is_degenerate_and_a_straight_corner_is_not():
     vertex metrics call it degenerate; a corner of exactly 180 degrees and a
     convex face are not; a face that was that dart after planarization is not,
     unless it became a deeper one."""
-    from fabshell.elements.metrics import MIN_CORNER_TURN, corner_turns, measure_vertices
+    from fabshell.elements.figures import corner_turns
+    from fabshell.elements.metrics import MIN_CORNER_TURN, measure_vertices
 
     def face(y):  # corner 2 at (1, y): y < 1 is a reflex corner, y = 1 straight
         return np.array([[0, 0, 0], [2, 0, 0], [1.0, y, 0], [0, 2, 0]], float)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from fabshell.cad.export import make_solid, solid_volume
-from fabshell.elements.metrics import volumes
+from fabshell.elements.figures import volumes
 from fabshell.elements.trims import (
     body_depths_trimmed,
     depths_most_trimmed,

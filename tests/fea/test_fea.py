@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from fabshell.cli import main
-from fabshell.elements.metrics import volumes
+from fabshell.elements.figures import volumes
 from fabshell.errors import SolverError
 from fabshell.fea import FeaOptions, fea_model, solve_model, write_fea_folder
 from fabshell.fea.ccx import node_vectors, read_dat

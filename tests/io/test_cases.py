@@ -71,7 +71,8 @@ def test_every_case_keeps_its_form_through_planarization_and_fairing(name):
     user's plan (its faces at supported corners shrink to 31-50 % of their
     form-found area: reported, not refused), no face is degenerate, and the
     pipeline would not refuse it."""
-    from fabshell.elements.metrics import MIN_EDGE_RATIO, vertex_gap_ratios
+    from fabshell.elements.figures import vertex_gap_ratios
+    from fabshell.elements.metrics import MIN_EDGE_RATIO
     from fabshell.io.inputs import load_case
     from fabshell.shape.fairing import fair
     from fabshell.shape.formcheck import SHRUNK_AREA_RATIO, folded_in_plan, form_kept

@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 from conftest import formfound
 
+from fabshell.elements.figures import contact_angles, folded_solids
 from fabshell.elements.hexahedra import build_elements
 from fabshell.elements.joints import side_faces
-from fabshell.elements.metrics import contact_angles, contacts, folded_solids
+from fabshell.elements.metrics import contacts
 from fabshell.optim.bearing import (
     BEARING_MARGIN,
     _contact_figures,

@@ -243,7 +243,7 @@ def test_nlopt_phase_keeps_feasibility():
 def test_minimax_bevels_stay_near_the_bisectors():
     """The minimax LP has a null space (+d, -d along chains of contacts); its answer
     must be the one nearest the bisectors, never bevels driven to the bounds."""
-    from fabshell.elements.metrics import folded_solids
+    from fabshell.elements.figures import folded_solids
     from fabshell.elements.molds import build_molds
     from fabshell.optim.terms import contact_folds
 
@@ -288,7 +288,7 @@ def test_fold_guard_keeps_the_orbit_start_valid():
     """c1-512 has a planarized face with a 0.13 m edge between inward-leaning sides:
     its bisector bevels fold the top face (OCCT rejects the solid).  The search's
     start must use bevels that fold nothing and still meet the facing tolerance."""
-    from fabshell.elements.metrics import folded_solids
+    from fabshell.elements.figures import folded_solids
     from fabshell.params import RunParameters
     from fabshell.search import MergeSearch
 
