@@ -2,6 +2,7 @@
 to the bit, its whole shell measured."""
 
 import numpy as np
+import pytest
 from conftest import formfound
 
 from fabshell.elements.molds import build_molds
@@ -89,3 +90,48 @@ def test_a_local_attempt_measured_from_its_start_is_its_whole_shell_measured():
     mesh = ev.mesh.with_vertices(st.x)
     V0 = build_molds(mesh, st.x, a0, b, ev.params.thickness_m, ev.mode).elements.vertices
     np.testing.assert_array_equal(ev.elements(st.x, a0, b), V0)
+
+
+@pytest.mark.parametrize(
+    "params",
+    [{}, {"bevel_mode": "prism", "allow_flip": True}, {"bevel_mode": "exact"}],
+    ids=["mold", "prism-flips", "exact"],
+)
+def test_any_change_measured_from_a_start_is_the_whole_shell_measured(params):
+    """c2-192, from its orbits: random vertices moved, random sets' bevels turned
+    and two sets merged, in every combination: measured from the start state's
+    figures, the metrics, solids and vertex figures are those of the whole
+    shell measured (exact bevels, which depend on the neighbours' planes, are
+    measured whole)."""
+    from fabshell.search import delta
+
+    s = _search("c2-192", local_merges=True, workers=1, **params)
+    ev = s.evaluator
+    st = s.initial_state()
+    ref = ev.reference(st)
+    rng = np.random.default_rng(7)
+    cands = s.candidates(st, set(), 2)
+    for trial in range(9):
+        move, turn, merge = trial % 3 != 0, trial % 3 != 1, trial >= 3
+        lab, perm = s.merged_state(st, [cands[trial]]) if merge else (st.orbit_label, st.orbit_perm)
+        a = ev.assignment(lab, perm)
+        x = st.x.copy()
+        if move:
+            v = rng.choice(len(x), 4, replace=False)
+            x[v] += rng.normal(0.0, 2e-3, (4, 3))
+        b = np.zeros((a.k, 4))
+        b[lab] = st.slot_bevels[st.orbit_label]
+        if turn and ev.mode.value == "mold":
+            b[rng.choice(a.k, 2, replace=False)] += rng.normal(0.0, 0.01, (2, 4))
+        vm, vp = ev.measure_vertices(x, st)
+        whole_vm, whole_vp = ev.measure_vertices(x)
+        assert vm.values() == whole_vm.values()
+        np.testing.assert_array_equal(vp.distance_m, whole_vp.distance_m)
+        m = ev.measured(x, a, b, vp)
+        m_whole, ms = ev.measure(x, a, b, vertex_part=whole_vp)
+        _same(m, m_whole)
+        np.testing.assert_array_equal(ev.elements(x, a, b), ms.elements.vertices)
+        if ev.mode.value != "exact" and (move or merge):
+            _, faces_moved = delta.changed_vertices(ref, x, ev.mesh.faces)
+            changed, _ = delta.changed_sets(ref, faces_moved, a, b)
+            assert changed.any()
