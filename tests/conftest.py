@@ -17,6 +17,20 @@ def formfound(name: str):
     return run_formfind(load_case(name))
 
 
+def merge_search(case: str, **params):
+    """A :class:`~fabshell.search.MergeSearch` of ``case``'s symmetrized planar shell on
+    its design surface, with ``RunParameters(**params)``."""
+    from fabshell.params import RunParameters
+    from fabshell.search import MergeSearch
+    from fabshell.shape.surface import build_design_surface
+    from fabshell.shape.symmetry import detect_symmetry, symmetrize
+
+    planar = formfound(case).planar.mesh
+    sym = detect_symmetry(planar)
+    planar = symmetrize(planar, sym)
+    return MergeSearch(planar, build_design_surface(planar), sym, RunParameters(**params))
+
+
 @pytest.fixture
 def rng():
     return np.random.default_rng(20261213)

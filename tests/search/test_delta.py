@@ -3,20 +3,9 @@ to the bit, its whole shell measured."""
 
 import numpy as np
 import pytest
-from conftest import formfound
+from conftest import merge_search
 
 from fabshell.elements.molds import build_molds
-from fabshell.params import RunParameters
-from fabshell.search import MergeSearch
-from fabshell.shape.surface import build_design_surface
-from fabshell.shape.symmetry import detect_symmetry, symmetrize
-
-
-def _search(case: str, **params) -> MergeSearch:
-    planar = formfound(case).planar.mesh
-    sym = detect_symmetry(planar)
-    planar = symmetrize(planar, sym)
-    return MergeSearch(planar, build_design_surface(planar), sym, RunParameters(**params))
 
 
 def _same(m1, m2) -> None:
@@ -36,7 +25,7 @@ def test_a_local_attempt_measured_from_its_start_is_its_whole_shell_measured():
     (no vertex moved) are measured from the start as well."""
     from fabshell.search import delta
 
-    s = _search("c2-768", local_merges=True, workers=1)
+    s = merge_search("c2-768", local_merges=True, workers=1)
     ev = s.evaluator
     st = s.initial_state()
     ref = ev.reference(st)
@@ -105,7 +94,7 @@ def test_any_change_measured_from_a_start_is_the_whole_shell_measured(params):
     measured whole)."""
     from fabshell.search import delta
 
-    s = _search("c2-192", local_merges=True, workers=1, **params)
+    s = merge_search("c2-192", local_merges=True, workers=1, **params)
     ev = s.evaluator
     st = s.initial_state()
     ref = ev.reference(st)

@@ -1,26 +1,14 @@
 """Merges optimized over the region they touch (``local_merges``, issue 29)."""
 
 import numpy as np
-from conftest import formfound
-
-from fabshell.params import RunParameters
-from fabshell.search import MergeSearch
-from fabshell.shape.surface import build_design_surface
-from fabshell.shape.symmetry import detect_symmetry, symmetrize
-
-
-def _search(case: str, **params) -> MergeSearch:
-    planar = formfound(case).planar.mesh
-    sym = detect_symmetry(planar)
-    planar = symmetrize(planar, sym)
-    return MergeSearch(planar, build_design_surface(planar), sym, RunParameters(**params))
+from conftest import merge_search
 
 
 def test_a_local_merge_moves_only_its_region_and_its_result_is_measured_whole():
     """A kept local merge moves no vertex outside the region of the merged sets'
     faces and the faces next to them; the whole shell measured on its own (not by
     the search) meets every tolerance with its bevels."""
-    s = _search("c2-192", local_merges=True, workers=1)
+    s = merge_search("c2-192", local_merges=True, workers=1)
     st = s.initial_state()
     for c in s.candidates(st, set(), 2):
         new, metrics, (prob, res, a) = s.attempt(st, [c], "test", give_up=True)
@@ -39,14 +27,14 @@ def test_local_merges_end_with_the_whole_shell_stage_and_do_not_depend_on_worker
     over the whole shell, and the search establishes k_min only after that stage
     (named in its text); with an attempt budget, 1 worker and 2 give the same
     answer to the bit."""
-    r = _search("c2-192", local_merges=True, workers=2).run()
+    r = merge_search("c2-192", local_merges=True, workers=2).run()
     assert r.feasible and r.established.startswith("k_min =")
     assert "optimized over the whole shell" in r.established
     assert r.extra["final_pass"]["whole_shell_infeasible"] > 0
     assert any("whole shell" in rec.note for rec in r.records)
     budget = 200
-    one = _search("c2-192", local_merges=True, workers=1, max_attempts=budget).run()
-    two = _search("c2-192", local_merges=True, workers=2, max_attempts=budget).run()
+    one = merge_search("c2-192", local_merges=True, workers=1, max_attempts=budget).run()
+    two = merge_search("c2-192", local_merges=True, workers=2, max_attempts=budget).run()
     assert one.k == two.k and one.extra["final_pass"]["attempts"] == budget
     np.testing.assert_array_equal(one.state.orbit_label, two.state.orbit_label)
     np.testing.assert_array_equal(one.state.x, two.state.x)
@@ -63,7 +51,7 @@ def test_what_the_joint_tests_carry_from_a_kept_attempt_is_what_a_fresh_measure_
 
     from fabshell.optim import optimize
 
-    s = _search("c2-192", local_merges=True, workers=1)
+    s = merge_search("c2-192", local_merges=True, workers=1)
     st = s.initial_state()
     for c in s.candidates(st, set(), 2):
         new, _, _ = s.attempt(st, [c], "test", give_up=True)

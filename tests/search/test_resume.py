@@ -5,21 +5,10 @@ import gzip
 import json
 
 import pytest
-from conftest import formfound, same_answer
+from conftest import merge_search, same_answer
 
 from fabshell.errors import InputError
 from fabshell.io.journal import JOURNAL_FILE, read_journal, write_journal
-from fabshell.params import RunParameters
-from fabshell.search import MergeSearch
-from fabshell.shape.surface import build_design_surface
-from fabshell.shape.symmetry import detect_symmetry, symmetrize
-
-
-def _search(case: str, **params) -> MergeSearch:
-    planar = formfound(case).planar.mesh
-    sym = detect_symmetry(planar)
-    planar = symmetrize(planar, sym)
-    return MergeSearch(planar, build_design_surface(planar), sym, RunParameters(**params))
 
 
 def _same(a, b) -> None:
@@ -40,15 +29,15 @@ def test_two_budgets_resumed_give_the_one_run_answer_to_the_bit(tmp_path):
     vertices and bevels to the bit.  The resumed runs replay the journal's failed
     attempts and optimize its kept ones again."""
     budget = 400
-    whole = _search("c2-192", workers=2, max_attempts=budget).run()
+    whole = merge_search("c2-192", workers=2, max_attempts=budget).run()
     assert whole.extra["final_pass"]["attempts"] == budget  # the budget cut it
     ks = []
     for first, w1, w2 in ((120, 1, 2), (250, 2, 1)):
-        part = _search("c2-192", workers=w1, max_attempts=first).run()
+        part = merge_search("c2-192", workers=w1, max_attempts=first).run()
         assert part.k >= whole.k and len(part.journal.entries) == first
         ks.append(part.k)
         journal = _journal_of(part, tmp_path / f"run-{first}")
-        resumed = _search("c2-192", workers=w2, max_attempts=budget).run(resume=journal)
+        resumed = merge_search("c2-192", workers=w2, max_attempts=budget).run(resume=journal)
         _same(resumed, whole)
         s = resumed.journal.summary()
         kept = sum(e.kept is not None for e in journal.entries)
@@ -67,21 +56,21 @@ def test_a_journal_of_other_parameters_is_refused_and_a_changed_one_is_left(tmp_
     """A journal of another tolerance is refused by name; one whose kept state does not
     match what the attempt gives again (edited here) is left at that attempt, and the
     search optimizes from there: the answer is still the one-run answer."""
-    part = _search("c2-48", workers=1, max_attempts=12).run()
+    part = merge_search("c2-48", workers=1, max_attempts=12).run()
     journal = _journal_of(part, tmp_path / "part")
     with pytest.raises(InputError, match="another shell, other search parameters"):
-        _search("c2-48", workers=1, max_attempts=30, tol_congruence_mm=3.0).run(resume=journal)
+        merge_search("c2-48", workers=1, max_attempts=30, tol_congruence_mm=3.0).run(resume=journal)
     doc = json.loads(gzip.open(tmp_path / "part" / JOURNAL_FILE, "rt").read())
     i = next(i for i, e in enumerate(doc["entries"]) if e["kept"] and i > 0)
     doc["entries"][i]["kept"] = "0" * 32
     (tmp_path / "edited").mkdir()
     with gzip.open(tmp_path / "edited" / JOURNAL_FILE, "wt") as fh:
         json.dump(doc, fh)
-    resumed = _search("c2-48", workers=1, max_attempts=30).run(
+    resumed = merge_search("c2-48", workers=1, max_attempts=30).run(
         resume=read_journal(tmp_path / "edited")
     )
     assert resumed.journal.summary()["departed_at"] == i
-    _same(resumed, _search("c2-48", workers=1, max_attempts=30).run())
+    _same(resumed, merge_search("c2-48", workers=1, max_attempts=30).run())
 
 
 def test_run_resume_writes_the_one_run_package(tmp_path, capsys):
