@@ -145,23 +145,7 @@ class ShellEvaluator(JointTests):
         if self._reference_of[0] != key:
             a = self.assignment(st.orbit_label, st.orbit_perm)
             vp = self._whole_vertex_part(st.x)
-            mesh = self.mesh.with_vertices(st.x)
-            ms = build_molds(mesh, st.x, a, st.slot_bevels, self.params.thickness_m, self.mode)
-            V = ms.elements.vertices
-            ef = element_figures(V, a, ms.molds, self.mode is BevelMode.EXACT)
-            ref = StateFigures(
-                st.x.copy(),
-                a.labels,
-                a.perm,
-                a.flipped,
-                st.slot_bevels.copy(),
-                V,
-                ms.molds,
-                vp,
-                ef,
-                contact_figures(V, self._pairs),
-            )
-            self._reference_of = (key, ref)
+            self._reference_of = (key, self._whole_figures(st.x, a, st.slot_bevels, vp)[1])
         return self._reference_of[1]
 
     def measure(
@@ -177,23 +161,30 @@ class ShellEvaluator(JointTests):
         solids and molds, the whole shell built.  The chord deviation has no
         tolerance and is only computed with ``chord``; ``vertex_part``: the
         second value of :meth:`measure_vertices` for this ``x``."""
-        mesh = self.mesh.with_vertices(x)
-        ms = build_molds(mesh, x, a, slot_bevels, self.params.thickness_m, self.mode)
-        V = ms.elements.vertices
         vp = self._whole_vertex_part(x) if vertex_part is None else vertex_part
+        ms, fig = self._whole_figures(x, a, slot_bevels, vp)
+        self._last_built = (a, fig)
         if chord:
-            e = mesh.edges
+            e = self.mesh.edges
             mid = 0.5 * (x[e[:, 0]] + x[e[:, 1]])
-            cen = x[mesh.faces].mean(axis=1)
+            cen = x[self.mesh.faces].mean(axis=1)
             chord_d = np.r_[
                 self.design.surface_distances(mid), np.linalg.norm(cen - vp.foot, axis=1)
             ]
         else:
             chord_d = np.full(1, np.nan)
+        return self._metrics(fig.elements, fig.contacts, vp, a, chord_d), ms
+
+    def _whole_figures(
+        self, x: np.ndarray, a: Assignment, slot_bevels: np.ndarray, vp: VertexPart
+    ) -> tuple[MoldSet, StateFigures]:
+        """The whole shell's solids and molds, and their figures."""
+        mesh = self.mesh.with_vertices(x)
+        ms = build_molds(mesh, x, a, slot_bevels, self.params.thickness_m, self.mode)
+        V = ms.elements.vertices
         ef = element_figures(V, a, ms.molds, self.mode is BevelMode.EXACT)
         cf = contact_figures(V, self._pairs)
-        self._keep_built(x, a, slot_bevels, V, ms.molds, vp, ef, cf)
-        return self._metrics(ef, cf, vp, a, chord_d), ms
+        return ms, self._figures(x, a, slot_bevels, V, ms.molds, vp, ef, cf)
 
     def measured(
         self,
@@ -225,20 +216,20 @@ class ShellEvaluator(JointTests):
                     self._pairs,
                     False,
                 )
-                self._keep_built(x, a, slot_bevels, V, molds, vp, ef, cf)
+                self._last_built = (a, self._figures(x, a, slot_bevels, V, molds, vp, ef, cf))
                 return self._metrics(ef, cf, vp, a, np.full(1, np.nan))
         return self.measure(x, a, slot_bevels, vertex_part=vp)[0]
 
-    def _keep_built(self, x, a: Assignment, slot_bevels, V, molds, vp, ef, cf) -> None:
-        """What a measure built and measured, for :meth:`elements`, the joint tests
-        and :meth:`carry` (copies: an array changed in place since is not what
-        these solids are of)."""
+    @staticmethod
+    def _figures(x, a: Assignment, slot_bevels, V, molds, vp, ef, cf) -> StateFigures:
+        """What a measure built and measured, as the :class:`StateFigures` that
+        :meth:`elements`, the joint tests and :meth:`carry` read (copies: an array
+        changed in place since is not what these solids are of)."""
         # (not linked to the state it was measured from: no chain of states kept)
         vp = replace(vp, reference=None)
-        fig = StateFigures(
+        return StateFigures(
             x.copy(), a.labels, a.perm, a.flipped, slot_bevels.copy(), V, molds, vp, ef, cf
         )
-        self._last_built = (a, fig)
 
     def _metrics(self, ef, cf, vp: VertexPart, a: Assignment, chord_d: np.ndarray) -> Metrics:
         """:func:`~fabshell.elements.metrics.metrics_of` of these figures."""

@@ -50,7 +50,7 @@ class JointTests:
         key = state_key(st)
         if self._elements_of[0] != key:
             a0 = self.assignment(st.orbit_label, st.orbit_perm)
-            V0 = self.elements(st.x, a0, st.slot_bevels)
+            V0 = self._start_solids(st, a0)[0]
             # the start state's depths are computed for the pairs an attempt asks
             # about and kept (all 6,010 of c2-3072 were 0.9 s, 60 of them 0.02 s)
             self._elements_of = (key, _start_figures(V0, *self._node_pairs(V0), a0, {}))
@@ -96,11 +96,7 @@ class JointTests:
         key = state_key(st)
         if self._bearings_of[0] != key:
             a0 = self.assignment(st.orbit_label, st.orbit_perm)
-            if self.local:
-                ref = self.reference(st)
-                V0, J0 = ref.V, ref.contacts.joints
-            else:
-                V0, J0 = self._built(st.x, a0, st.slot_bevels)
+            V0, J0 = self._start_solids(st, a0)
             self._bearings_of = (key, self._set_back(st.x, a0, st.slot_bevels, V0, J0))
         base = self._bearings_of[1]
         built, J = self._built(x, a, slot_bevels)
@@ -109,6 +105,14 @@ class JointTests:
         self._last_short = (x, fig)
         n, n0 = (int(np.count_nonzero(f.bearing < tol)) for f in (fig, base))
         return max(0, n - n0)
+
+    def _start_solids(self, st: SearchState, a0: Assignment):
+        """``(elements, their contacts' Joints or None)`` of the start state ``st``
+        (sets ``a0``): with ``local``, its :meth:`reference`'s, else built."""
+        if self.local:
+            ref = self.reference(st)
+            return ref.V, ref.contacts.joints
+        return self._built(st.x, a0, st.slot_bevels)
 
     def _set_back(
         self,
@@ -166,11 +170,11 @@ class JointTests:
 
     def _node_pairs(self, V: np.ndarray):
         """:func:`~fabshell.elements.trims.overlap_cuts` of elements ``V``."""
-        from ..elements.metrics import contacts, vertex_pairs
+        from ..elements.metrics import vertex_pairs
         from ..elements.trims import overlap_cuts
 
         if self._node_topology is None:
-            self._node_topology = (vertex_pairs(self.mesh), contacts(self.mesh))
+            self._node_topology = (vertex_pairs(self.mesh), self._pairs)
         return overlap_cuts(V, *self._node_topology)
 
 
